@@ -1,0 +1,30 @@
+"""Create the QApplication and the main window."""
+
+from __future__ import annotations
+
+import sys
+
+import pyqtgraph as pg
+from PySide6.QtWidgets import QApplication
+
+
+def make_app(argv: list[str] | None = None) -> QApplication:
+    """Return the running QApplication or create one, with the studio's pyqtgraph defaults."""
+    app = QApplication.instance() or QApplication(argv if argv is not None else sys.argv[:1])
+    app.setApplicationName("studio")
+    app.setOrganizationName("six-primary-studio")
+    # Row-major images (our arrays are (rows, cols)), antialiased curves.
+    pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
+    return app
+
+
+def run_gui(setup=None) -> int:
+    """Open the main window, call ``setup(window)`` if given, and run the event loop."""
+    from studio.gui.main_window import MainWindow
+
+    app = make_app()
+    window = MainWindow()
+    if setup is not None:
+        setup(window)
+    window.show()
+    return app.exec()

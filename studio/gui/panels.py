@@ -1,0 +1,35 @@
+"""The registry of dockable panels of the main window.
+
+A panel is any QWidget built by ``factory(window)`` where ``window`` is the
+:class:`~studio.gui.main_window.MainWindow` (it offers ``window.engine_bridge`` for background
+work and ``window.show_error``). To add a panel, append a :class:`PanelSpec` to :data:`PANELS`.
+Factories import their module lazily so a panel's heavy imports (VTK, say) cost nothing until used.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Callable
+
+from PySide6.QtCore import Qt
+
+
+@dataclass(frozen=True)
+class PanelSpec:
+    key: str  # stable objectName for saved layouts
+    title: str
+    target: str  # "module:callable" building the widget from the main window
+    area: Qt.DockWidgetArea = Qt.DockWidgetArea.RightDockWidgetArea
+    shortcut: str = ""
+
+    def build(self, window) -> "object":
+        module, _, attr = self.target.partition(":")
+        factory: Callable = getattr(importlib.import_module(module), attr)
+        return factory(window)
+
+
+PANELS: list[PanelSpec] = [
+    PanelSpec("activity", "Activity", "studio.gui.activity:ActivityPanel",
+              Qt.DockWidgetArea.BottomDockWidgetArea, "Ctrl+0"),
+]

@@ -1,0 +1,66 @@
+"""The main window: docks for every registered panel, saved and restored layout, activity panel."""
+
+import time
+
+import pytest
+from PySide6.QtCore import Qt
+
+from studio.gui.panels import PANELS
+
+pytestmark = pytest.mark.gui
+
+
+def test_every_registered_panel_is_docked_and_toggleable(main_window):
+    assert set(main_window.docks) == {spec.key for spec in PANELS}
+    for key, dock in main_window.docks.items():
+        assert dock.isVisible(), key
+        dock.toggleViewAction().trigger()
+        assert not dock.isVisible()
+        dock.toggleViewAction().trigger()
+
+
+def test_layout_is_saved_on_close_and_restored(qtbot, studio_settings):
+    from studio.gui.main_window import MainWindow
+
+    w1 = MainWindow(settings=studio_settings)
+    qtbot.addWidget(w1)
+    w1.show()
+    w1.docks["activity"].hide()
+    w1.close()
+    w2 = MainWindow(settings=studio_settings)
+    qtbot.addWidget(w2)
+    w2.show()
+    assert not w2.docks["activity"].isVisible()
+    w2.reset_layout()
+    assert w2.docks["activity"].isVisible()
+    w2.close()
+
+
+def test_activity_panel_shows_progress_and_cancels_a_job(main_window, qtbot):
+    activity = main_window.panels["activity"]
+
+    def slow(ctx):
+        for i in range(10000):
+            time.sleep(0.002)
+            ctx.progress(i / 10000, f"step {i}")
+
+    bridge = main_window.engine_bridge.submit(slow, name="slow job")
+    qtbot.waitUntil(lambda: activity.rows and activity.rows[0].bar.value() > 0, timeout=5000)
+    row = activity.rows[0]
+    assert row.name.text() == "slow job"
+    assert row.message.text().startswith("step ")
+    qtbot.mouseClick(row.cancel_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: row.state.text() == "cancelled", timeout=5000)
+    assert bridge.job.state.value == "cancelled"
+
+
+def test_job_failure_reaches_the_gui_thread(main_window, qtbot):
+    def boom(ctx):
+        raise RuntimeError("corrupt texture")
+
+    bridge = main_window.engine_bridge.submit(boom, name="boom")
+    row = main_window.panels["activity"].rows[0]
+    assert row.bridge is bridge
+    qtbot.waitUntil(lambda: "corrupt texture" in row.message.text(), timeout=5000)
+    assert row.state.text() == "failed"
+    assert "RuntimeError" in row.message.toolTip()

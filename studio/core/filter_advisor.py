@@ -1,0 +1,132 @@
+"""Filter advisor: which colour filter on the second camera of a pair best reveals hemoglobin?
+
+Thesis §6 chose its filter for "the most shifted primaries" and enough light for stereo. This
+module makes both criteria quantitative for given camera responses, light and skin:
+
+* **Expected hemoglobin error** — the Cramér-Rao lower bound (Kay 1993, *Fundamentals of
+  Statistical Signal Processing*, §3.7): with per-channel Gaussian pixel noise σ_c (a fraction
+  ``noise`` of the pixel value: 0.5 % by default), the Fisher
+  information of the unknowns θ = (Cm, Ch, w_d, w_s) is F = Jᵀ diag(σ_c⁻²) J, J = ∂I/∂θ from the
+  six-primary model, and no unbiased estimator does better than σ(Ch) = √(F⁻¹)_ChCh. Reported
+  relative to Ch, as the median over the skin samples, for ``six`` (specular free) and
+  ``temporal`` (melanin known) inversions; the RGB-only ``three`` bound (w_s = 0 assumed) is the
+  reference a cross-polarised rig would have.
+* **Light transmittance** — the filter's throughput per filtered channel, Σ S_c T L / Σ S_c L.
+  With the exposure shared by the pair (stereo needs both images), a filtered channel collects
+  fewer photons: shot-noise-limited noise in white-balanced units grows as σ_c = σ/√t_c. The bound
+  uses this noise, so a dark filter pays for its light loss in the same figure; filters under
+  ``min_transmittance`` (default 0.25: the polariser-like light loss the thesis found broke stereo,
+  §3.2.2) are flagged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from studio.core.primaries import SixPrimaryModel
+from studio.core.skin import PARAM_NAMES, SkinModel, default_model
+
+__all__ = ["FilterScore", "rank_filters", "default_skin_samples", "hemoglobin_crb"]
+
+
+@dataclass
+class FilterScore:
+    """One filter's figures. Errors are median σ(Ch)/Ch over the skin samples (fractions)."""
+
+    name: str
+    hb_error_six: float
+    hb_error_temporal: float
+    transmittance: float  # mean over the three filtered channels
+    channel_transmittance: tuple[float, float, float]
+    too_dark: bool
+    rank: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def default_skin_samples() -> dict[str, np.ndarray]:
+    """A grid of skin types when no measured spectra are given: melanin 2-20 %, blood 0.3-2.5 %
+    (volume fractions; the 5-95 % range of the Xiao 2016 fits is 2-7 % melanin, 0.2-1.8 % blood)."""
+    mel, hb = np.meshgrid([0.02, 0.04, 0.08, 0.15, 0.25], [0.003, 0.006, 0.012, 0.025], indexing="ij")
+    return {"melanin": mel.ravel(), "hemoglobin": hb.ravel()}
+
+
+def hemoglobin_crb(model: SixPrimaryModel, skin_params: dict[str, np.ndarray], noise=0.005,
+                   channel_noise_scale=None, diffuse: float = 1.0, specular: float = 0.05,
+                   unknowns: str = "six") -> np.ndarray:
+    """Cramér-Rao bound of σ(Ch)/Ch (N,) for skin samples under a camera-pair model.
+
+    skin_params: arrays (N,) of skin parameters (melanin and hemoglobin at least; others default).
+    noise: σ per channel as a fraction of the pixel value (relative noise, e.g. 0.005 = 0.5 %);
+    channel_noise_scale (6,) multiplies it per channel.
+    unknowns: "six" (Cm, Ch, w_d, w_s from 6 channels), "temporal" (Ch, w_d, w_s; Cm known) or
+    "three" (Cm, Ch, w_d from RGB; w_s = 0 known).
+    """
+    params = {k: np.asarray(v, float) for k, v in skin_params.items() if k != "surface"}
+    params = {**model.skin_params, **params}
+    refl, jac = model.skin.reflectance_and_jacobian(**params)  # (N, 33), (N, 33, 9)
+    im, ih = PARAM_NAMES.index("melanin"), PARAM_NAMES.index("hemoglobin")
+    proj = model.projection  # (33, 6)
+    d_m = diffuse * jac[..., im] @ proj
+    d_h = diffuse * jac[..., ih] @ proj
+    d_wd = refl @ proj
+    d_ws = np.ones_like(d_wd)
+    pixel = diffuse * d_wd + specular
+    scale = np.ones(6) if channel_noise_scale is None else np.asarray(channel_noise_scale, float)
+    sigma = float(noise) * pixel * scale[None, :]  # (N, 6)
+    if unknowns == "six":
+        cols, chans, k = [d_m, d_h, d_wd, d_ws], slice(0, 6), 1
+    elif unknowns == "temporal":
+        cols, chans, k = [d_h, d_wd, d_ws], slice(0, 6), 0
+    elif unknowns == "three":
+        cols, chans, k = [d_m, d_h, d_wd], slice(0, 3), 1
+    else:
+        raise ValueError(f"unknowns must be six, temporal or three, got {unknowns!r}")
+    jm = np.stack(cols, axis=-1)[:, chans, :] / sigma[:, chans, None]  # (N, C, P)
+    fisher = np.einsum("ncp,ncq->npq", jm, jm)
+    # a singular Fisher matrix means Ch is not identifiable at all: infinite bound
+    with np.errstate(all="ignore"):
+        try:
+            cov = np.linalg.inv(fisher)
+            var = cov[:, k, k]
+        except np.linalg.LinAlgError:
+            var = np.array([np.linalg.pinv(f)[k, k] if np.linalg.matrix_rank(f) == f.shape[0] else np.inf
+                            for f in fisher])
+    var = np.where(var > 0, var, np.inf)
+    return np.sqrt(var) / np.asarray(params["hemoglobin"], float)
+
+
+def rank_filters(clear_response, illuminant, filters: dict[str, np.ndarray],
+                 skin_params: dict[str, np.ndarray] | None = None, *, noise: float = 0.005,
+                 specular: float = 0.05, shot_noise: bool = True, min_transmittance: float = 0.25,
+                 skin: SkinModel | None = None) -> tuple[list[FilterScore], dict[str, float]]:
+    """Rank filters (name → transmittance (33,)) by the six-mode hemoglobin bound, best first.
+
+    Returns (scores, reference) where reference holds the RGB-only ``three`` bound and the
+    six-channel bound with no filter (a duplicated clear camera), for context.
+    """
+    skin = skin or default_model()
+    samples = skin_params or default_skin_samples()
+    clear = np.asarray(clear_response, float)
+    light = np.asarray(illuminant, float)
+    base = clear * light[:, None]
+    scores = []
+    for name, trans in filters.items():
+        t = np.asarray(trans, float)
+        model = SixPrimaryModel(clear, clear * t[:, None], light, skin, lut_size=(2, 2), name=name)
+        ct = (base * t[:, None]).sum(axis=0) / base.sum(axis=0)
+        scale = np.concatenate([np.ones(3), 1.0 / np.sqrt(np.maximum(ct, 1e-6))]) if shot_noise else None
+        e6 = hemoglobin_crb(model, samples, noise, scale, specular=specular, unknowns="six")
+        et = hemoglobin_crb(model, samples, noise, scale, specular=specular, unknowns="temporal")
+        scores.append(FilterScore(name, float(np.median(e6)), float(np.median(et)), float(ct.mean()),
+                                  tuple(float(x) for x in ct), bool(ct.mean() < min_transmittance)))
+    scores.sort(key=lambda s: (s.too_dark, s.hb_error_six))
+    for i, s in enumerate(scores, 1):
+        s.rank = i
+    plain = SixPrimaryModel(clear, clear, light, skin, lut_size=(2, 2))
+    reference = {"three_rgb_no_specular": float(np.median(hemoglobin_crb(plain, samples, noise, unknowns="three"))),
+                 "six_without_filter": float(np.median(hemoglobin_crb(plain, samples, noise, unknowns="six")))}
+    return scores, reference

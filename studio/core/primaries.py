@@ -1,0 +1,201 @@
+"""The six-primary camera-pair model: RGB + filtered RGB of skin, and their lookup surfaces.
+
+A stereo pair sees each surface point with a clear camera (RGB) and a camera behind a colour
+filter (RfGfBf) (thesis §3.4). With spectral responses S_c (33,) per channel c (the filtered ones
+already include the filter) and the light's spectral power L (33,):
+
+**Pixel convention.** Pixels are linear and white-balanced: channel c of a pixel is
+
+    I_c = w_d · Σλ R(λ) S_c(λ) L(λ) / Σλ S_c(λ) L(λ) + w_s
+
+so a perfect white diffuser (R = 1, w_d = 1, w_s = 0) reads 1 in every channel, and the specular
+term of the dichromatic model under neutral interface reflection (Shafer 1985; thesis §3.3,
+I = w_d·S_d·E + w_s·E) adds w_s to every channel. The light-colour vector of the specular term is
+therefore ``light_vector`` = (1, …, 1) in this convention; ``light_raw`` holds Σ S_c·L.
+
+The lookup surfaces (thesis Fig. 3.5) tabulate the diffuse part LUT_c(Cm, Ch) over a grid of
+melanin and hemoglobin on a cube law, Cm = Cm_max·u³, Ch = Ch_max·v³ with u, v ∈ [0, 1]
+(Jimenez et al. 2010, §4: Cm ∈ (0, 0.5], Ch ∈ (0, 0.32]), so light skin and low blood get most
+nodes. The other skin parameters are held at the skin model's defaults (population medians of
+real skin) unless given.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from studio.core.skin import PARAM_NAMES, SkinModel, default_model
+from studio.core.spectra import N_BANDS, check_spectral
+
+__all__ = ["SixPrimaryModel", "CHANNELS", "MODEL_FORMAT"]
+
+CHANNELS = ("R", "G", "B", "Rf", "Gf", "Bf")
+MODEL_FORMAT = "studio.camera-pair-model/1"
+
+
+@dataclass(frozen=True)
+class LutAxes:
+    """Node coordinates of the lookup surfaces: u, v ∈ [0, 1] and the physical values."""
+
+    u: np.ndarray  # (Nm,) melanin coordinate
+    v: np.ndarray  # (Nh,) hemoglobin coordinate
+    melanin: np.ndarray  # (Nm,) = melanin_max · u³
+    hemoglobin: np.ndarray  # (Nh,) = hemoglobin_max · v³
+
+
+class SixPrimaryModel:
+    """Clear + filtered camera responses and light → six-primary pixels of skin.
+
+    Parameters
+    ----------
+    clear_response, filtered_response : (33, 3) RGB spectral responses on
+        :data:`~studio.core.spectra.WAVELENGTHS`; the filtered one includes the filter.
+    illuminant : (33,) relative spectral power of the light.
+    skin : the :class:`SkinModel` (default: the shared default model).
+    lut_size : nodes (melanin, hemoglobin) of the lookup surfaces.
+    melanin_max, hemoglobin_max : top of the cube-law ranges (volume fractions).
+    skin_params : values for the skin parameters other than melanin and hemoglobin used by the
+        lookup surfaces (default: the skin model's defaults).
+    name : free text shown in the GUI and written to saved models.
+    """
+
+    def __init__(self, clear_response, filtered_response, illuminant, skin: SkinModel | None = None,
+                 *, lut_size: tuple[int, int] = (192, 192), melanin_max: float = 0.5,
+                 hemoglobin_max: float = 0.32, skin_params: dict[str, float] | None = None,
+                 name: str = ""):
+        self.clear_response = check_spectral(clear_response, "clear_response", axis=0)
+        self.filtered_response = check_spectral(filtered_response, "filtered_response", axis=0)
+        self.illuminant = check_spectral(illuminant, "illuminant")
+        for label, r in (("clear_response", self.clear_response), ("filtered_response", self.filtered_response)):
+            if r.shape != (N_BANDS, 3):
+                raise ValueError(f"{label} must be (33, 3) (bands × RGB), got {r.shape}")
+            if np.any(r < 0) or not np.all(np.isfinite(r)):
+                raise ValueError(f"{label} must be finite and non-negative")
+        if self.illuminant.shape != (N_BANDS,) or np.any(self.illuminant < 0):
+            raise ValueError("illuminant must be (33,) and non-negative")
+        self.skin = skin or default_model()
+        self.skin_params = {k: float(v) for k, v in (skin_params or {}).items()}
+        bad = set(self.skin_params) - (set(PARAM_NAMES) - {"melanin", "hemoglobin"})
+        if bad:
+            raise TypeError(f"skin_params may not set {sorted(bad)}")
+        self.name = name
+        responses = np.concatenate([self.clear_response, self.filtered_response], axis=1)  # (33, 6)
+        weighted = responses * self.illuminant[:, None]
+        self.light_raw = weighted.sum(axis=0)  # (6,) Σ S_c L
+        if np.any(self.light_raw <= 0):
+            raise ValueError("a channel sees no light (response × illuminant sums to 0)")
+        #: (33, 6) maps a band reflectance to white-balanced diffuse pixel values
+        self.projection = weighted / self.light_raw[None, :]
+        self.light_vector = np.ones(6)
+        self.melanin_max = float(melanin_max)
+        self.hemoglobin_max = float(hemoglobin_max)
+        self.lut_size = (int(lut_size[0]), int(lut_size[1]))
+        self._lut: np.ndarray | None = None
+        self._axes: LutAxes | None = None
+
+    # -- rendering ---------------------------------------------------------------------------
+    def project(self, reflectance) -> np.ndarray:
+        """Diffuse white-balanced pixel values (..., 6) of band reflectance (..., 33)."""
+        return check_spectral(reflectance, "reflectance") @ self.projection
+
+    def render(self, melanin, hemoglobin, diffuse=1.0, specular=0.0, **other_params) -> np.ndarray:
+        """Six-primary pixels (..., 6) of skin: diffuse·project(R(melanin, hemoglobin)) + specular.
+
+        Exact (evaluates the skin model, not the lookup surfaces). All arguments broadcast.
+        ``other_params`` override this model's skin parameters.
+        """
+        params = {**self.skin_params, **other_params}
+        refl = self.skin.reflectance(melanin, hemoglobin, **params)
+        d = np.asarray(diffuse, dtype=float)[..., None]
+        s = np.asarray(specular, dtype=float)[..., None]
+        return d * self.project(refl) + s * self.light_vector
+
+    # -- lookup surfaces ---------------------------------------------------------------------
+    @property
+    def axes(self) -> LutAxes:
+        if self._axes is None:
+            u = np.linspace(0.0, 1.0, self.lut_size[0])
+            v = np.linspace(0.0, 1.0, self.lut_size[1])
+            self._axes = LutAxes(u, v, self.melanin_max * u ** 3, self.hemoglobin_max * v ** 3)
+        return self._axes
+
+    @property
+    def lut(self) -> np.ndarray:
+        """Diffuse six-primary lookup surfaces (Nm, Nh, 6) over :attr:`axes` (built on first use)."""
+        if self._lut is None:
+            ax = self.axes
+            refl = self.skin.reflectance(ax.melanin[:, None], ax.hemoglobin[None, :], **self.skin_params)
+            self._lut = np.ascontiguousarray(self.project(refl))
+        return self._lut
+
+    def melanin_from_u(self, u):
+        return self.melanin_max * np.asarray(u) ** 3
+
+    def hemoglobin_from_v(self, v):
+        return self.hemoglobin_max * np.asarray(v) ** 3
+
+    def u_from_melanin(self, melanin):
+        return np.cbrt(np.clip(np.asarray(melanin, float) / self.melanin_max, 0.0, 1.0))
+
+    def v_from_hemoglobin(self, hemoglobin):
+        return np.cbrt(np.clip(np.asarray(hemoglobin, float) / self.hemoglobin_max, 0.0, 1.0))
+
+    # -- persistence -------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"format": MODEL_FORMAT, "name": self.name,
+                "wavelengths_nm": [400 + 10 * i for i in range(N_BANDS)],
+                "clear_response": self.clear_response.tolist(),
+                "filtered_response": self.filtered_response.tolist(),
+                "illuminant": self.illuminant.tolist(),
+                "skin_params": self.skin_params, "lut_size": list(self.lut_size),
+                "melanin_max": self.melanin_max, "hemoglobin_max": self.hemoglobin_max}
+
+    def save(self, path: str | Path) -> None:
+        """Write the model as JSON (atomically: temp file, then rename)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1))
+        tmp.replace(path)
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "model") -> "SixPrimaryModel":
+        if not isinstance(data, dict) or data.get("format") != MODEL_FORMAT:
+            raise ValueError(f"{source}: not a camera-pair model (expected format {MODEL_FORMAT!r})")
+        wl = data.get("wavelengths_nm")
+        if wl != [400 + 10 * i for i in range(N_BANDS)]:
+            raise ValueError(f"{source}: responses must be on 400-720 nm in 10 nm steps")
+        try:
+            return cls(np.array(data["clear_response"], float), np.array(data["filtered_response"], float),
+                       np.array(data["illuminant"], float), skin_params=data.get("skin_params") or {},
+                       lut_size=tuple(data.get("lut_size", (192, 192))),
+                       melanin_max=float(data.get("melanin_max", 0.5)),
+                       hemoglobin_max=float(data.get("hemoglobin_max", 0.32)), name=data.get("name", ""))
+        except KeyError as exc:
+            raise ValueError(f"{source}: missing field {exc}") from None
+
+    @classmethod
+    def load(cls, path: str | Path) -> "SixPrimaryModel":
+        """Read a model written by :meth:`save` (JSON; never pickle)."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc})") from None
+        return cls.from_dict(data, str(path))
+
+    @classmethod
+    def from_library(cls, camera: str | None = None, filter: str | None = None,
+                     illuminant: str | None = None, **kwargs) -> "SixPrimaryModel":
+        """A model from the spectral library: one measured camera for both sides, a filter, a light."""
+        from studio.core import library as lib
+
+        camera = camera or lib.DEFAULT_CAMERA
+        filter_name, transmittance = lib.load_filter(filter or lib.DEFAULT_FILTER)
+        light_name = illuminant or lib.DEFAULT_ILLUMINANT
+        clear = lib.camera_response(camera)
+        kwargs.setdefault("name", f"{camera} + {filter_name} under {light_name}")
+        return cls(clear, clear * transmittance[:, None], lib.illuminant(light_name), **kwargs)

@@ -1,0 +1,1 @@
+"""pyserial URL handlers of the studio (``serial.protocol_handler_packages``): ``sim://``."""

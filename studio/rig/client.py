@@ -192,6 +192,9 @@ class RigClient:
         self._wake = threading.Event()
         self._ever_connected = False
         self._handshaking = False
+        #: connection attempts finished (opened and handshaken, or failed): lets a one-shot
+        #: caller stop waiting once the first attempt failed
+        self.attempts_made = 0
         self._last_tx = 0.0
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
@@ -206,12 +209,16 @@ class RigClient:
             self._thread.start()
         return self
 
-    def wait_ready(self, timeout: float = 5.0) -> bool:
-        """Block until the state is ready/busy (not for GUI threads); False on timeout."""
+    def wait_ready(self, timeout: float = 5.0, first_attempt_only: bool = False) -> bool:
+        """Block until the state is ready/busy (not for GUI threads); False on timeout, or,
+        with ``first_attempt_only``, as soon as the first connection attempt failed."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.state in (RigState.READY, RigState.BUSY):
                 return True
+            if first_attempt_only and self.attempts_made and \
+                    self.state in (RigState.ABSENT, RigState.FAULT):
+                return False
             time.sleep(0.005)
         return self.state in (RigState.READY, RigState.BUSY)
 
@@ -330,6 +337,7 @@ class RigClient:
                 self._port = None
                 state = RigState.FAULT if self._ever_connected else RigState.ABSENT
                 self._set_state(state, f"cannot open {self.url}: {exc}; retrying in {delay:.1f} s")
+                self.attempts_made += 1
                 self._fail_queue("the rig is not connected")
                 self._sleep(delay)
                 delay = min(delay * 2, self.backoff[1])
@@ -340,6 +348,7 @@ class RigClient:
                 self.stats["connects"] += 1
                 delay = self.backoff[0]
                 self._set_state(RigState.READY, self._describe())
+                self.attempts_made += 1
                 self._serve()
             except (_LinkLost, serial.SerialException, OSError, P.ProtocolError) as exc:
                 self.stats["faults"] += 1
@@ -350,6 +359,7 @@ class RigClient:
                 if self._stop.is_set():
                     break
                 self._set_state(RigState.FAULT, f"{exc}; reconnecting in {delay:.1f} s")
+                self.attempts_made += 1
                 self._sleep(delay)
                 delay = min(delay * 2, self.backoff[1])
                 continue

@@ -32,4 +32,6 @@ class PanelSpec:
 PANELS: list[PanelSpec] = [
     PanelSpec("activity", "Activity", "studio.gui.activity:ActivityPanel",
               Qt.DockWidgetArea.BottomDockWidgetArea, "Ctrl+0"),
+    PanelSpec("rig", "Rig control", "studio.gui.rig_panel:RigPanel",
+              Qt.DockWidgetArea.RightDockWidgetArea, "Ctrl+1"),
 ]

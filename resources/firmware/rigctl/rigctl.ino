@@ -925,6 +925,13 @@ void setup()
 	uint8_t cause = MCUSR;
 	MCUSR = 0;
 	wdt_disable();
+	/* INT0/INT1 (D2/D3, panel enables here) stay disabled (EIMSK = 0); edge mode rather than
+	 * the default low-level mode changes nothing on the chip, and keeps simavr from polling a
+	 * low "level-triggered" pin every cycle (which made the emulator 30x slower). */
+	EICRA = _BV(ISC11) | _BV(ISC10) | _BV(ISC01) | _BV(ISC00);
+	TCCR2A = 0; /* Timer2 (analogWrite on D3/D11) is unused: stopped */
+	TCCR2B = 0;
+	ADCSRA = 0; /* the ADC too */
 	/* safe levels before the pins become outputs: gate high, enables low, triggers idle */
 	PORTB |= STROBE_BIT;
 	defaults();

@@ -350,7 +350,11 @@ class RigClient:
                 self._set_state(RigState.READY, self._describe())
                 self.attempts_made += 1
                 self._serve()
-            except (_LinkLost, serial.SerialException, OSError, P.ProtocolError) as exc:
+            except Exception as exc:  # timeouts, unplug, reboot, bad handshake: reconnect
+                # (anything unexpected is a fault too: the port thread must never die)
+                if not isinstance(exc, (_LinkLost, RigError, serial.SerialException, OSError,
+                                        P.ProtocolError)):
+                    self._log("note", message=f"unexpected {type(exc).__name__}: {exc}")
                 self.stats["faults"] += 1
                 self._fail_inflight(f"link lost ({exc}); the command may or may not have run — "
                                     "the rig state is re-read on reconnect")

@@ -61,6 +61,13 @@ def _parse_sel(text: str, n: int, allow_none: bool = False) -> int:
     return mask
 
 
+def _read_only(tokens: list[str]) -> bool:
+    """Queries may be sent without a checksum; anything that changes the rig may not."""
+    verb = tokens[1].upper()
+    sub = tokens[2].upper() if len(tokens) >= 3 else ""
+    return verb in ("PING", "HELLO", "STATUS") or (verb == "TRIG" and sub == "GET")
+
+
 def _parse_u32(text: str) -> int | None:
     if not text.isdigit() or not text.isascii() or len(text) > 10 or int(text) > 0xFFFFFFFF:
         return None
@@ -209,6 +216,7 @@ class SimFirmware:
             return
         raw = bytes(self._line)
         star = raw.find(b"*")
+        has_crc = star >= 0
         if star >= 0:
             hh = raw[star + 1:]
             if star != len(raw) - 3 or not all(c in b"0123456789abcdefABCDEF" for c in hh):
@@ -226,6 +234,9 @@ class SimFirmware:
         rid = _parse_u32(tokens[0])
         if rid is None or not 1 <= rid <= 65535:
             self._reply("- ERR ID a request starts with its id, 1..65535 (e.g. 1 HELLO)")
+            return
+        if not has_crc and len(tokens) >= 2 and not _read_only(tokens):
+            self._reply("- ERR CRC checksum required for commands that change the rig (append *HH)")
             return
         self.last_host = now
         if self.wdog_state == "tripped":

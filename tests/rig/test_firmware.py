@@ -285,62 +285,67 @@ def test_watchdog_reaches_the_safe_state(run_firmware):
 
 # -- the fuzz -------------------------------------------------------------------------------------
 def hostile_lines(n: int, seed: int = 4):
-    """(bytes, expected codes or None) — every line is refused by construction."""
+    """(bytes, expected codes or None). Every line is refused by construction: noise, bad
+    framing, and well-framed (valid checksum) requests with bad ids, numbers, counts, verbs."""
     rng = random.Random(seed)
     printable = bytes(range(0x20, 0x7F))
     verbs = ["PING", "HELLO", "STATUS", "LIGHT", "STROBE", "REC", "TRIG", "WDOG", "SAFE", "RESET"]
+
+    def framed(text: str) -> bytes:
+        return P.frame(text)[:-1]
+
     for i in range(n):
-        k = i % 12
+        k = i % 13
         rid = rng.randint(1, 65535)
         if k == 0:  # printable noise (usually no id)
             line = bytes(rng.choice(printable) for _ in range(rng.randint(1, 60)))
-            if not line.strip():
-                line = b"x"
             codes = None
         elif k == 1:  # binary noise
             line = bytes(rng.choice([*range(0, 10), *range(11, 256)]) for _ in range(rng.randint(1, 40)))
-            codes = {"CHAR", "TOOLONG"} if any(b < 0x20 or b > 0x7E for b in line) else None
-            if codes is None:
+            if not any(b < 0x20 or b > 0x7E for b in line):
                 line += b"\x00"
-                codes = {"CHAR"}
+            codes = {"CHAR", "TOOLONG"}
         elif k == 2:  # over-long
             line = f"{rid} LIGHT ".encode() + bytes(rng.choice(printable) for _ in range(rng.randint(60, 300)))
             codes = {"TOOLONG"}
         elif k == 3:  # corrupted checksum
-            good = P.frame(f"{rid} LIGHT {rng.randint(1, 9)} ON")[:-1]
+            good = framed(f"{rid} LIGHT {rng.randint(1, 9)} ON")
             line = good[:-2] + (b"%02X" % ((int(good[-2:], 16) + rng.randint(1, 255)) % 256))
             codes = {"CRC"}
         elif k == 4:  # malformed checksum
             line = f"{rid} PING*{rng.choice(['', 'G', 'GG', '123', 'x1'])}".encode()
             codes = {"CRC"}
         elif k == 5:  # bad ids
-            line = f"{rng.choice(['0', '65536', '-1', '+5', '1e3', '99999999999', 'id'])} PING".encode()
+            line = framed(f"{rng.choice(['0', '65536', '-1', '+5', '1e3', '99999999999', 'id'])} PING")
             codes = {"ID"}
         elif k == 6:  # out-of-range numbers
-            line = rng.choice([f"{rid} LIGHT 0 ON", f"{rid} LIGHT 10 OFF", f"{rid} WDOG 99",
-                               f"{rid} TRIG SHAPE 1 5000 HIGH", f"{rid} REC START 9",
-                               f"{rid} STROBE CFG 999 1000 0 0", f"{rid} SAFE LIGHTS 12",
-                               f"{rid} STROBE CFG 60000 1000 0 1000001"]).encode()
+            line = framed(rng.choice([
+                f"{rid} LIGHT 0 ON", f"{rid} LIGHT 10 OFF", f"{rid} WDOG 99",
+                f"{rid} TRIG SHAPE 1 5000 HIGH", f"{rid} REC START 9", f"{rid} SAFE LIGHTS 12",
+                f"{rid} STROBE CFG 999 1000 0 0", f"{rid} STROBE CFG 60000 1000 0 1000001"]))
             codes = {"RANGE", "BUSY"}  # the strobe is running: CFG may say BUSY first
         elif k == 7:  # 32-bit overflow and non-numbers
-            line = rng.choice([f"{rid} STROBE CFG 4294967296 1 1 1", f"{rid} WDOG 12a",
-                               f"{rid} TRIG SHAPE 1 -5 HIGH", f"{rid} WDOG 99999999999"]).encode()
+            line = framed(rng.choice([f"{rid} STROBE CFG 4294967296 1 1 1", f"{rid} WDOG 12a",
+                                      f"{rid} TRIG SHAPE 1 -5 HIGH", f"{rid} WDOG 99999999999"]))
             codes = {"ARGS"}
         elif k == 8:  # wrong argument counts
-            line = f"{rid} {rng.choice(verbs)} {' '.join(['1'] * rng.randint(5, 9))}".encode()
+            line = framed(f"{rid} {rng.choice(verbs)} {' '.join(['1'] * rng.randint(5, 9))}")
             codes = {"ARGS"}
         elif k == 9:  # unknown verbs
-            line = f"{rid} {''.join(rng.choice('QXZJKVW') for _ in range(rng.randint(1, 8)))}".encode()
+            line = framed(f"{rid} {''.join(rng.choice('QXZJKVW') for _ in range(rng.randint(1, 8)))}")
             codes = {"UNKNOWN"}
         elif k == 10:  # a valid change refused while the strobe runs
-            line = P.frame(f"{rid} STROBE CFG 30000 1000 0 0")[:-1]
+            line = framed(f"{rid} STROBE CFG 30000 1000 0 0")
             codes = {"BUSY"}
+        elif k == 11:  # a change without a checksum
+            line = f"{rid} LIGHT {rng.randint(1, 9)} ON".encode()
+            codes = {"CRC"}
         else:  # a real verb with garbage arguments (a stray letter keeps them invalid)
             junk = "".join(rng.choice("ALNOE,0123456789") for _ in range(rng.randint(0, 10)))
             cut = rng.randint(0, len(junk))
             junk = junk[:cut] + rng.choice("ZQ") + junk[cut:]
             verb = rng.choice(["LIGHT", "REC", "REC START", "TRIG FIRE", "SAFE LIGHTS"])
-            line = f"{rid} {verb} {junk}{rng.choice(['', ' ON', ' X'])}".encode()
+            line = framed(f"{rid} {verb} {junk}{rng.choice(['', ' ON', ' X'])}")
             codes = {"ARGS", "RANGE"}
         line = line.replace(b"\n", b"").replace(b"\r", b"")
         if not line.strip(b" "):

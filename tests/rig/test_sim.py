@@ -159,3 +159,11 @@ def test_sim_faults_from_the_url(sim_name):
     assert dev.faults.stats["dropped"] > 0
     with pytest.raises(ValueError, match="unknown sim:// option"):
         serial.serial_for_url(f"sim://{sim_name}?lag=3")
+
+
+def test_changes_need_a_checksum_queries_do_not(fw):
+    r = reply_of(exchange(fw, "11 LIGHT 1 ON", crc=False))
+    assert r.request_id is None and r.code == "CRC" and "required" in r.message
+    assert fw.lights == 0 and not fw.executed  # refused, not executed
+    assert reply_of(exchange(fw, "12 STATUS", crc=False)).ok
+    assert reply_of(exchange(fw, "13 TRIG GET", crc=False)).ok

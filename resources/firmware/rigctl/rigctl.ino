@@ -831,6 +831,13 @@ static int8_t hexval(char c)
 	return -1;
 }
 
+/* Requests that change nothing, which may be sent without a checksum. */
+static bool read_only(const char *verb, const char *sub)
+{
+	return IS(verb, "PING") || IS(verb, "HELLO") || IS(verb, "STATUS") ||
+	       (IS(verb, "TRIG") && IS(sub, "GET"));
+}
+
 static void handle_line(void)
 {
 	uint16_t id = 0;
@@ -846,6 +853,7 @@ static void handle_line(void)
 	{
 		uint8_t payload = line_len;
 		char *star = strchr(line, '*');
+		bool has_crc = star != NULL;
 		if (star) {
 			int8_t h = -1, l = -1;
 			if (star == line + line_len - 3) {
@@ -870,6 +878,12 @@ static void handle_line(void)
 		uint32_t v;
 		if (!parse_u32(tok[0], &v) || v < 1 || v > 65535) {
 			ERR(0, "ID", "a request starts with its id, 1..65535 (e.g. 1 HELLO)");
+			goto send;
+		}
+		if (!has_crc && ntok >= 2 && !read_only(tok[1], ntok >= 3 ? tok[2] : "")) {
+			/* without a checksum a lost byte could change an argument: only queries may
+			 * omit it (a terminal can still PING/HELLO/STATUS) */
+			ERR(0, "CRC", "checksum required for commands that change the rig (append *HH)");
 			goto send;
 		}
 		id = (uint16_t)v;

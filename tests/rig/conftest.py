@@ -37,7 +37,8 @@ def firmware_build(tmp_path_factory):
         if os.environ.get("CI_REQUIRE_FIRMWARE") == "1":
             pytest.fail(msg + " (CI_REQUIRE_FIRMWARE=1: scripts/bootstrap must install them)")
         pytest.skip(msg)
-    return emulator.build(tmp_path_factory.mktemp("firmware-build"))
+    # laid out as $STUDIO_CACHE_DIR/firmware, so subprocesses can reuse it (see test_config_cli)
+    return emulator.build(tmp_path_factory.mktemp("studio-cache") / "firmware")
 
 
 @pytest.fixture

@@ -1,0 +1,116 @@
+"""The rig panel, for real: Qt widgets in the main window, driven by clicks and shortcuts, talking
+to sim:// and to the real firmware in simavr; an unplug shows as a fault and recovers."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from PySide6.QtCore import Qt
+
+from studio.rig import sim
+from studio.rig.emulator import pulse_train, read_pinlog
+from studio.rig.riglog import read_rig_log
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture
+def panel(main_window, tmp_path):
+    p = main_window.panels["rig"]
+    p.log_dir = tmp_path / "rig-logs"
+    return p
+
+
+def connect(qtbot, panel, url):
+    panel.port_combo.setCurrentText(url)
+    qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: panel.state == "ready", timeout=8000)
+
+
+def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_name):
+    dev = sim.device(sim_name)
+    assert not panel.start_take_button.isEnabled()  # nothing to drive yet
+    connect(qtbot, panel, f"sim://{sim_name}?latency_ms=150")
+    assert panel.start_take_button.isEnabled() and "firmware 1.0.0-sim" in panel.detail_label.text()
+
+    # the port answers 150 ms late: clicks must still return at once
+    t = time.perf_counter()
+    qtbot.mouseClick(panel.light_buttons[3], Qt.MouseButton.LeftButton)
+    assert time.perf_counter() - t < 0.1
+    qtbot.waitUntil(lambda: dev.snapshot()["lights"] == 0b100, timeout=3000)
+    qtbot.waitUntil(lambda: panel.light_buttons[3].isChecked(), timeout=3000)
+    qtbot.mouseClick(panel.all_on, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: all(b.isChecked() for b in panel.light_buttons.values()), timeout=3000)
+
+    # start a take with F5 (a window-wide shortcut), stop it with F6
+    panel.take_name.setText("t042")
+    panel.take_expression.setCurrentText("smile")
+    main_window.activateWindow()
+    qtbot.waitUntil(main_window.isActiveWindow, timeout=3000)  # window shortcuts need focus
+    qtbot.keyClick(panel.take_name, Qt.Key.Key_F5)
+    qtbot.waitUntil(lambda: dev.snapshot()["strobe"] and dev.snapshot()["rec"] == 0xFF, timeout=4000)
+    qtbot.waitUntil(lambda: all(t.state_label.text().startswith("● REC")
+                                for t in panel.camera_tiles.values()), timeout=3000)
+    qtbot.waitUntil(lambda: "STROBING 59.940 Hz" in panel.strobe_label.text(), timeout=3000)
+    qtbot.waitUntil(lambda: panel.take_clock.text().startswith("● REC"), timeout=3000)
+    qtbot.wait(300)
+    qtbot.keyClick(panel.take_name, Qt.Key.Key_F6)
+    qtbot.waitUntil(lambda: not dev.snapshot()["strobe"] and dev.snapshot()["rec"] == 0, timeout=4000)
+    qtbot.waitUntil(lambda: panel.take_clock.text() == "no take", timeout=3000)
+
+    # unplug: a fault, controls off, no stale state shown; plug back: recovers, state re-read
+    dev.unplug()
+    qtbot.waitUntil(lambda: panel.state == "fault", timeout=4000)
+    assert panel.lamp.styleSheet().count("#f85149") and not panel.start_take_button.isEnabled()
+    assert "unknown" in panel.strobe_label.text()
+    assert not any(b.isChecked() for b in panel.light_buttons.values())
+    dev.plug()  # a USB-powered board: it rebooted, all dark
+    qtbot.waitUntil(lambda: panel.state == "ready", timeout=8000)
+    qtbot.waitUntil(lambda: panel.status is not None, timeout=3000)
+    assert panel.status.lights == 0 and not any(b.isChecked() for b in panel.light_buttons.values())
+    assert panel.camera_tiles[1].state_label.text().startswith("idle")
+
+    log_text = panel.log_view.toPlainText()
+    assert "take t042 · smile started" in log_text and "fault" in log_text
+    files = list(panel.log_dir.glob("rig-*.jsonl"))
+    records = read_rig_log(files[0])
+    takes = [r for r in records if r["kind"] == "take"]
+    assert [t["action"] for t in takes] == ["start", "stop"] and takes[0]["name"] == "t042"
+    assert takes[0]["expression"] == "smile" and takes[0]["strobe_t_us"] is not None
+    panel.grab().save(str(panel.log_dir / "rig-panel.png"))
+
+    qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # disconnect: safe state
+    assert panel.state == "disconnected" and panel.client is None
+    assert dev.snapshot()["lights"] == 0 and not dev.snapshot()["strobe"]
+
+
+def test_errors_from_the_rig_are_shown_not_raised(qtbot, panel, sim_name):
+    connect(qtbot, panel, f"sim://{sim_name}")
+    panel.width_spin.setValue(9000)  # too long for 59.94 Hz (half period 8341 µs)
+    qtbot.mouseClick(panel.strobe_start_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: any("width_us = 9000" in e for e in panel.errors), timeout=2000)
+    assert "width_us = 9000" in panel.log_view.toPlainText()
+    assert not sim.device(sim_name).snapshot()["strobe"]
+
+
+def test_take_on_the_real_firmware(qtbot, panel, run_firmware):
+    emu = run_firmware(speed=1.0)
+    connect(qtbot, panel, emu.port)
+    assert "firmware 1.0.0 " in panel.detail_label.text()
+    qtbot.mouseClick(panel.light_buttons[1], Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: panel.light_buttons[1].isChecked(), timeout=3000)
+    qtbot.mouseClick(panel.start_take_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: panel.status is not None and panel.status.recording == 0xFF
+                    and panel.status.strobe_running, timeout=4000)
+    qtbot.wait(400)
+    qtbot.mouseClick(panel.stop_take_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: panel.status.recording == 0 and not panel.status.strobe_running,
+                    timeout=4000)
+    qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # safe state on disconnect
+    emu.stop()
+    log = read_pinlog(emu.pinlog)
+    flashes = pulse_train(log, "D9", max_width_s=0.003)
+    assert len(flashes.rises) >= 15  # ~0.4 s at 59.94 Hz
+    assert len([e for e in log if e.pin == "A0" and e.level == 1]) == 2  # camera 1: start, stop
+    assert [e.level for e in log if e.pin == "D2"][-1] == 0  # disconnect → safe: panel 1 off

@@ -21,7 +21,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFrame, QGr
                                QPushButton, QSizePolicy, QSpinBox, QVBoxLayout, QWidget)
 
 from studio.rig import protocol as P
-from studio.rig.client import RigClient, RigError
+from studio.rig.client import RigClient
 from studio.rig.config import RigConfig, RigConfigError, load_config
 from studio.rig.discovery import SIM_URL, discover
 
@@ -394,10 +394,15 @@ class RigPanel(QWidget):
         client.start()
 
     def disconnect_rig(self) -> None:
-        """Safe state, then close (on the client's thread; the GUI does not wait long)."""
+        """Safe state, then close — on the client's thread: the GUI does not wait for it."""
         client, self.client = self.client, None
         if client is not None:
-            client.close(timeout=2.0)
+            # it closes on its own thread (SAFE NOW is in the rig log file); the panel stops
+            # listening now, as it may be deleted before the client is done
+            for sig in (client.state_changed, client.status_changed, client.event_received,
+                        client.line_logged):
+                sig.disconnect()
+            client.close(timeout=0)
         self.connect_button.setText("Connect")
         self.port_combo.setEnabled(True)
         self._on_state("disconnected", "")

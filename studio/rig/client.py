@@ -223,14 +223,16 @@ class RigClient:
         return self.state in (RigState.READY, RigState.BUSY)
 
     def close(self, timeout: float = 3.0) -> None:
-        """Safe state (if ``safe_on_close``), close the port, stop the thread. Idempotent."""
+        """Safe state (if ``safe_on_close``), close the port, stop the thread. Idempotent.
+
+        Waits up to ``timeout`` s for that; ``timeout=0`` returns at once (a GUI does so) and the
+        thread finishes on its own — an interpreter exit still waits for it (atexit)."""
         self._stop.set()
         self._poke()
-        if self._thread is not None and self._thread is not threading.current_thread():
+        if timeout and self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout)
-        _live_clients.discard(self)
-        if self._own_log and self.log is not None:
-            self.log.close()
+        if self._thread is None or not self._thread.is_alive():
+            _live_clients.discard(self)
 
     def __enter__(self) -> "RigClient":
         return self.start()
@@ -318,13 +320,22 @@ class RigClient:
         if changed:
             if not {old, state} <= {RigState.READY, RigState.BUSY}:  # not every command
                 self._log("state", state=state.value, detail=detail)
-            self.state_changed.emit(state.value, detail)
+            self._emit(self.state_changed, state.value, detail)
+
+    def _emit(self, signal, *args: Any) -> None:
+        """Emit to subscribers; a failing subscriber (e.g. a deleted widget) never stops the
+        port thread."""
+        try:
+            signal.emit(*args)
+        except Exception as exc:
+            if self.log is not None:
+                self.log.write("note", message=f"a subscriber failed: {type(exc).__name__}: {exc}")
 
     def _log(self, kind: str, **fields: Any) -> None:
         record = {"t": time.time(), "kind": kind, **fields}
         if self.log is not None:
             record = self.log.write(kind, **fields)
-        self.line_logged.emit(record)
+        self._emit(self.line_logged, record)
 
     def _run(self) -> None:
         delay = self.backoff[0]
@@ -378,15 +389,18 @@ class RigClient:
             self._wake.clear()
 
     def _shutdown(self) -> None:
-        if self._port is not None and self.safe_on_close:
-            try:
-                self._transact(P.safe_now(), timeout=1.0)
-            except Exception as exc:  # the firmware watchdog still covers us
-                self._log("note", message=f"safe state on close failed: {exc}")
         self._fail_inflight("client closed")
         self._fail_queue("client closed")
+        if self._port is not None and self.safe_on_close:
+            try:
+                self._transact(P.safe_now(), timeout=0.3, attempts=2)
+            except Exception as exc:  # the firmware watchdog still covers us
+                self._log("note", message=f"safe state on close failed: {exc}")
         self._close_port()
         self._set_state(RigState.CLOSED, "")
+        if self._own_log and self.log is not None:
+            self.log.close()
+        _live_clients.discard(self)
 
     def _close_port(self) -> None:
         port, self._port = self._port, None
@@ -629,7 +643,7 @@ class RigClient:
     def _set_status(self, status: P.RigStatus) -> None:
         old, self.status = self.status, status
         if old is None or dataclasses.replace(old, t_us=0) != dataclasses.replace(status, t_us=0):
-            self.status_changed.emit(status)
+            self._emit(self.status_changed, status)
 
     def _update(self, **changes: Any) -> None:
         if self.status is not None:
@@ -673,7 +687,7 @@ class RigClient:
     def _on_event(self, ev: P.Event) -> None:
         f = ev.fields
         if ev.name == "BOOT":
-            self.event_received.emit(ev)
+            self._emit(self.event_received, ev)
             if self._handshaking:  # a board that resets when its port opens (Uno + DTR)
                 return
             raise _LinkLost("the board rebooted (power or reset); its state was lost")
@@ -687,7 +701,7 @@ class RigClient:
             self._update(lights=P.parse_int(f.get("lights", "0")), triggering=0)
         elif ev.name == "WDOG":
             self._update(wdog="tripped")
-        self.event_received.emit(ev)
+        self._emit(self.event_received, ev)
 
 
 def _last_reply_start(raw: bytes) -> int:

@@ -82,7 +82,8 @@ def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_
 
     qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # disconnect: safe state
     assert panel.state == "disconnected" and panel.client is None
-    assert dev.snapshot()["lights"] == 0 and not dev.snapshot()["strobe"]
+    qtbot.waitUntil(lambda: dev.snapshot()["lights"] == 0, timeout=3000)  # SAFE NOW was sent
+    assert not dev.snapshot()["strobe"]
 
 
 def test_errors_from_the_rig_are_shown_not_raised(qtbot, panel, sim_name):
@@ -107,7 +108,9 @@ def test_take_on_the_real_firmware(qtbot, panel, run_firmware):
     qtbot.mouseClick(panel.stop_take_button, Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: panel.status.recording == 0 and not panel.status.strobe_running,
                     timeout=4000)
+    client = panel.client
     qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # safe state on disconnect
+    qtbot.waitUntil(lambda: client.state.value == "closed", timeout=3000)
     emu.stop()
     log = read_pinlog(emu.pinlog)
     flashes = pulse_train(log, "D9", max_width_s=0.003)

@@ -17,6 +17,12 @@ module makes both criteria quantitative for given camera responses, light and sk
   uses this noise, so a dark filter pays for its light loss in the same figure; filters under
   ``min_transmittance`` (default 0.25: the polariser-like light loss the thesis found broke stereo,
   §3.2.2) are flagged.
+* **Measured on real skin** — a bound assumes the model is exact; real skin is not the model.
+  Given real reflectance spectra, each filter is also scored by the semi-synthetic protocol of
+  :mod:`studio.core.semisynthetic` (a +50 % blood change tracked in temporal mode under specular
+  0-0.2 and the same noise, 3×3-texel ROIs), and ranked by that error. On the Xiao 2016 spectra
+  this ranking differs from the bound's: short-pass 600 nm has the best temporal bound but fails on
+  real skin (its melanin reference is poorly conditioned), band-pass 500-600 nm is best.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ class FilterScore:
     transmittance: float  # mean over the three filtered channels
     channel_transmittance: tuple[float, float, float]
     too_dark: bool
+    change_error: float | None = None  # semi-synthetic median |k̂ − k|/k on real spectra, if given
     rank: int = 0
 
     def as_dict(self) -> dict:
@@ -100,15 +107,27 @@ def hemoglobin_crb(model: SixPrimaryModel, skin_params: dict[str, np.ndarray], n
 
 
 def rank_filters(clear_response, illuminant, filters: dict[str, np.ndarray],
-                 skin_params: dict[str, np.ndarray] | None = None, *, noise: float = 0.005,
-                 specular: float = 0.05, shot_noise: bool = True, min_transmittance: float = 0.25,
-                 skin: SkinModel | None = None) -> tuple[list[FilterScore], dict[str, float]]:
-    """Rank filters (name → transmittance (33,)) by the six-mode hemoglobin bound, best first.
+                 skin_params: dict[str, np.ndarray] | None = None, *, spectra=None,
+                 noise: float = 0.005, specular: float = 0.05, shot_noise: bool = True,
+                 min_transmittance: float = 0.25, skin: SkinModel | None = None,
+                 progress=None) -> tuple[list[FilterScore], dict[str, float]]:
+    """Rank filters (name → transmittance (33,)), best first.
 
+    Without ``spectra`` the key is the six-mode hemoglobin bound over ``skin_params`` (default:
+    :func:`default_skin_samples`); with real reflectance ``spectra`` (N, 33) the bounds use their
+    fitted parameters and the key is the semi-synthetic change error measured on them. Filters
+    too dark for stereo always rank last. ``progress(fraction, message)`` is called per filter.
     Returns (scores, reference) where reference holds the RGB-only ``three`` bound and the
     six-channel bound with no filter (a duplicated clear camera), for context.
     """
     skin = skin or default_model()
+    fit = None
+    if spectra is not None:
+        from studio.core.skin import fit_reflectance
+
+        fit = fit_reflectance(spectra)
+        ok = fit.valid
+        skin_params = {k: v[ok] for k, v in fit.params.items() if k != "surface"}
     samples = skin_params or default_skin_samples()
     clear = np.asarray(clear_response, float)
     light = np.asarray(illuminant, float)
@@ -121,9 +140,20 @@ def rank_filters(clear_response, illuminant, filters: dict[str, np.ndarray],
         scale = np.concatenate([np.ones(3), 1.0 / np.sqrt(np.maximum(ct, 1e-6))]) if shot_noise else None
         e6 = hemoglobin_crb(model, samples, noise, scale, specular=specular, unknowns="six")
         et = hemoglobin_crb(model, samples, noise, scale, specular=specular, unknowns="temporal")
+        change = None
+        if fit is not None:
+            from studio.core.semisynthetic import track_blood_change
+
+            full = SixPrimaryModel(clear, clear * t[:, None], light, skin, name=name)
+            change = track_blood_change(spectra, full, 0.5, roi=9, noise=noise, fit=fit).median_error["temporal"]
         scores.append(FilterScore(name, float(np.median(e6)), float(np.median(et)), float(ct.mean()),
-                                  tuple(float(x) for x in ct), bool(ct.mean() < min_transmittance)))
-    scores.sort(key=lambda s: (s.too_dark, s.hb_error_six))
+                                  tuple(float(x) for x in ct), bool(ct.mean() < min_transmittance), change))
+        if progress is not None:
+            progress(len(scores) / len(filters), f"scored {name}")
+    if fit is not None:
+        scores.sort(key=lambda s: (s.too_dark, s.change_error))
+    else:
+        scores.sort(key=lambda s: (s.too_dark, s.hb_error_six))
     for i, s in enumerate(scores, 1):
         s.rank = i
     plain = SixPrimaryModel(clear, clear, light, skin, lut_size=(2, 2))

@@ -48,7 +48,10 @@ N_OUT = 9
 # estimate by less than its noise. Noise-free validation passes a small ``noise``.
 STEP_OF_SIGMA = 0.02
 
-_jit = dict(nogil=True, cache=True, fastmath=True)
+# fastmath without "nnan"/"ninf": the kernels test for NaN/inf (masking, missing references), and
+# LLVM would fold those tests away under the full fastmath contract.
+_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+_jit = dict(nogil=True, cache=True, fastmath=_FAST, error_model="numpy")
 # Helpers are inlined at numba-IR level: it makes the kernel ≈2x faster (scratch arrays become
 # locals). Each is called from ONE site in invert_texels: inlining a helper at several call sites
 # multiplied compile time by ~15.
@@ -401,8 +404,9 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
 
     For fixed u the bilinear LUT is, on each v-cell, a line P + Q·v. With z = w_d·v the model
     w_d·(P + Q·v) + w_s·1 is *linear* in (w_d, z, w_s): a 3×3 least-squares solve gives the exact
-    optimum on that cell; if its v falls outside the cell, the neighbouring cell is tried (from
-    ref_v's cell; rarely more than two). No iteration tolerance: the bilinear model's optimum.
+    optimum on that cell; if its v falls outside the cell, the neighbouring cell is tried, walking
+    from ref_v's cell (a few cells for typical changes). No iteration tolerance: the bilinear
+    model's optimum nearest the reference.
     σ(v) by the delta method on v = z/w_d from σ²·(GᵀG)⁻¹. ref_u/ref_v: LUT coordinates in [0, 1]
     (NaN where absent; a missing ref_v starts from the previous texel's v).
     Same outputs as :func:`invert_texels` (σ(melanin) is NaN: melanin is not solved).
@@ -437,11 +441,23 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
                     out[k, t] = nan
                 status[t] = st
                 continue
-            rv = float(ref_v[t])
-            v0 = rv if (rv >= 0.0 and rv <= 1.0) else pv
             gm = u * nm1
             i = min(int(gm), nm1 - 1)
             fm = gm - i
+            rv = float(ref_v[t])
+            if rv >= 0.0 and rv <= 1.0:
+                v0 = rv
+            else:
+                # no reference hemoglobin: scan every 8th node along v (melanin fixed) for a start
+                best = np.inf
+                v0 = pv
+                for jj in range(0, nh1 + 1, 8):
+                    for c in range(6):
+                        pvec[c] = lut[i, jj, c] + (lut[i + 1, jj, c] - lut[i, jj, c]) * fm
+                    swd, sws, scost, _a, _b = _weights(pix, pvec, 6, True)
+                    if swd > 0.0 and scost < best:
+                        best = scost
+                        v0 = jj / nh1
             j = min(int(v0 * nh1), nh1 - 1)
             s_i = 0.0
             for c in range(6):
@@ -452,7 +468,8 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
             ws = 0.0
             var_v = np.inf
             edge = False
-            for _cell in range(6):
+            solved = False
+            for _cell in range(nh1):
                 _cell_line(lut, i, fm, j, nh1, pvec, qvec)
                 gpp = 0.0
                 gpq = 0.0
@@ -483,11 +500,13 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
                 wd = (c00 * bp + c01 * bq + c02 * s_i) * idet
                 z = (c01 * bp + c11 * bq + c12 * s_i) * idet
                 ws = (c02 * bp + c12 * bq + c22 * s_i) * idet
-                if wd <= 0.0:
-                    break
-                v = z / wd
                 lo = j / nh1
                 hi = (j + 1) / nh1
+                v = z / wd if wd > 0.0 else -1.0
+                # the line's optimum lies beyond the cell: walk one cell that way. Walking (not
+                # jumping to where the line points) finds the optimum *nearest the reference*:
+                # with noise the cost along v can have several minima, and blood changes are
+                # continuous from the reference frame.
                 if v < lo and j > 0 and last_dir <= 0:
                     j -= 1
                     last_dir = -1
@@ -497,8 +516,8 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
                     last_dir = 1
                     continue
                 if v < lo or v > hi:
-                    # optimum on the cell's edge (range end, or the two cells disagree): clamp and
-                    # re-solve the weights there
+                    # optimum on the cell's edge (range end, or turned back): clamp and re-solve
+                    # the weights there
                     v = min(max(v, lo), hi)
                     edge = v <= 0.0 or v >= 1.0
                     sll = 0.0
@@ -514,11 +533,13 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
                         wd = (slp * 6.0 - sl * s_i) / d2
                         ws = (sll * s_i - sl * slp) / d2
                 # delta method: v = z / wd
-                var_z = c11 * idet
-                var_w = c00 * idet
-                cov_zw = c01 * idet
-                var_v = max((var_z - 2.0 * v * cov_zw + v * v * var_w) / (wd * wd), 0.0)
+                if wd > 0.0:
+                    var_v = max((c11 - 2.0 * v * c01 + v * v * c00) * idet / (wd * wd), 0.0)
+                solved = True
                 break
+            if not solved:  # degenerate texel (no light on it): keep the start, flag the edge
+                v = min(max(v0, 0.0), 1.0)
+                edge = True
             cost = 0.0
             for c in range(6):
                 r = wd * (pvec[c] + qvec[c] * v) + ws - pix[c]

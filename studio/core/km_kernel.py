@@ -34,7 +34,8 @@ N_PARAMS = 9
 T_EU, T_PHEO, T_BASE, T_OXY, T_DEOXY, T_RAY, T_MIE, T_X = range(8)
 N_TABLES = 8
 
-_jit = dict(nogil=True, cache=True)
+# error_model="numpy": float errors give inf/nan like numpy instead of raising inside the kernel
+_jit = dict(nogil=True, cache=True, error_model="numpy")
 
 
 @nb.njit(**_jit)
@@ -45,7 +46,7 @@ def _km_s(mua, mus):
     if s_raw >= tau:
         return s_raw, -0.25, 0.75
     e = math.exp((s_raw - tau) / tau)
-    s = tau * e
+    s = max(tau * e, 1e-12 * tau)  # e underflows to 0 when absorption dwarfs scattering
     # d/dmua: e * d(s_raw)/dmua ; d/dmus: tau' e + tau e * d((s_raw - tau)/tau)/dmus
     ds_dmua = e * -0.25
     dtau = 0.075

@@ -26,7 +26,9 @@ __all__ = ["camera_names", "camera_response", "illuminant_names", "illuminant", 
 
 DEFAULT_CAMERA = "Nikon 5100 (NPL)"
 DEFAULT_ILLUMINANT = "LED-B3"
-DEFAULT_FILTER = "longpass-475"  # first of `studio filters rank` for the default camera and light
+# First of `studio filters rank` on real skin (Xiao 2016 spectra) for the default camera and light;
+# second by the six-mode bound alone (long-pass 475 nm is first there but tracks blood worse).
+DEFAULT_FILTER = "bandpass-500-600"
 
 
 def camera_names() -> list[str]:

@@ -29,7 +29,11 @@ import numpy as np
 from studio.core import inversion_kernel as IK
 from studio.core.primaries import SixPrimaryModel
 
-__all__ = ["invert", "ChromophoreMaps", "MODES", "STATUS_NAMES"]
+__all__ = ["invert", "prepare", "ChromophoreMaps", "MODES", "STATUS_NAMES", "DEFAULT_NOISE"]
+
+#: Default per-channel pixel noise σ (linear units): 0.5 % of a typical skin value (~0.3),
+#: what 8-10 bit camcorder footage averaged into a texture shows. Set it from your data.
+DEFAULT_NOISE = 0.0015
 
 MODES = {"six": IK.MODE_SIX, "three": IK.MODE_THREE, "temporal": IK.MODE_TEMPORAL}
 STATUS_NAMES = IK.STATUS_NAMES
@@ -209,8 +213,15 @@ def _reference_coordinates(reference, model: SixPrimaryModel, shape: tuple[int, 
 
 
 # -- inversion -----------------------------------------------------------------------------------
+def prepare(model: SixPrimaryModel) -> None:
+    """Build a model's lookup surfaces and start tables now (~1-2 s) rather than on first use."""
+    _lut32(model)
+    _start_table(model, IK.MODE_SIX)
+    _start_table(model, IK.MODE_THREE)
+
+
 def invert(pixels, model: SixPrimaryModel, mode: str = "six", reference=None, *,
-           noise: float = 0.005, saturation: float | None = None, iterations: int = 12,
+           noise: float = DEFAULT_NOISE, saturation: float | None = None, iterations: int = 12,
            progress: Callable[[float, str], None] | None = None) -> ChromophoreMaps:
     """Invert six-primary texels to hemoglobin, melanin, diffuse and specular maps.
 

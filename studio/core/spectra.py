@@ -148,3 +148,41 @@ def write_spectral_csv(path: str | Path, wavelengths, columns: dict[str, np.ndar
     for i, w in enumerate(np.asarray(wavelengths, dtype=float)):
         lines.append(",".join([f"{w:g}", *(f"{c[i]:.8g}" for c in cols)]))
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def read_spectra_table(path: str | Path) -> tuple[list[str], np.ndarray]:
+    """Read many spectra from a CSV: one spectrum per row, wavelength (nm) column headers.
+
+    Layout: optional ``#`` comment lines; a header row whose numeric entries are wavelengths in
+    nm (e.g. ``id,400,410,...,720`` or ``360,370,...,740``); a non-numeric first column is an id.
+    Reflectance may be a fraction or percent (values > 1.5 are divided by 100). Returns (ids,
+    spectra (N, 33) resampled onto :data:`WAVELENGTHS`).
+    """
+    lines = [ln for ln in Path(path).read_text(encoding="utf-8-sig").splitlines()
+             if ln.strip() and not ln.startswith("#")]
+    if len(lines) < 2:
+        raise SpectralGridError(f"{path}: needs a header of wavelengths and at least one spectrum")
+    rows = list(csv.reader(lines))
+    header = [h.strip() for h in rows[0]]
+    cols, wl = [], []
+    for i, h in enumerate(header):
+        try:
+            wl.append(float(h.lower().replace("nm", "")))
+            cols.append(i)
+        except ValueError:
+            continue
+    if len(wl) < 5:
+        raise SpectralGridError(f"{path}: the header must name the wavelengths in nm (found {len(wl)})")
+    id_col = 0 if 0 not in cols else None
+    ids, values = [], []
+    for n, row in enumerate(rows[1:], start=2):
+        try:
+            values.append([float(row[i]) for i in cols])
+        except (ValueError, IndexError):
+            raise SpectralGridError(f"{path}, line {n}: expected {len(cols)} numbers") from None
+        ids.append(row[id_col] if id_col is not None else str(n - 1))
+    arr = np.array(values)
+    if np.nanmax(arr) > 1.5:
+        arr = arr / 100.0
+    order = np.argsort(wl)
+    return ids, resample(np.array(wl)[order], arr[:, order].T).T

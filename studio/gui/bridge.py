@@ -42,14 +42,20 @@ class EngineBridge(QObject):
         self.engine = engine
         self._bridges: dict[int, JobBridge] = {}
 
-    def submit(self, fn, *args, name: str | None = None, **kwargs) -> JobBridge:
-        """Submit ``fn(ctx, ...)`` to the engine; returns the job's bridge (GUI-thread signals).
-
-        The bridge is wired before the job starts, so no signal can be missed.
-        """
+    def create(self, fn, *args, name: str | None = None, **kwargs) -> JobBridge:
+        """A bridge for ``fn(ctx, ...)`` whose job has not started: connect its signals, then
+        :meth:`start` it. (A job can end before ``submit`` returns; slots connected after that
+        would never hear of it.)"""
         job = self.engine.create(fn, *args, name=name, **kwargs)
         bridge = JobBridge(job, self)
         self._bridges[job.id] = bridge
-        self.job_added.emit(bridge)
-        self.engine.start(job)
         return bridge
+
+    def start(self, bridge: JobBridge) -> JobBridge:
+        self.job_added.emit(bridge)
+        self.engine.start(bridge.job)
+        return bridge
+
+    def submit(self, fn, *args, name: str | None = None, **kwargs) -> JobBridge:
+        """Create and start at once, for callers that only watch through ``job_added``."""
+        return self.start(self.create(fn, *args, name=name, **kwargs))

@@ -38,8 +38,15 @@ class MainWindow(QMainWindow):
         hint.setMaximumSize(0, 0)
         self.setCentralWidget(hint)
         self._view_menu = self.menuBar().addMenu("&View")
-        for spec in panels if panels is not None else PANELS:
+        specs = panels if panels is not None else PANELS
+        for spec in specs:
             self._add_panel(spec)
+        self._tab_fronts = [spec.tab_with for spec in specs if spec.tab_with in self.docks]
+        for spec in specs:  # main work areas share tabs so each gets the full width
+            if spec.tab_with in self.docks:
+                self.tabifyDockWidget(self.docks[spec.tab_with], self.docks[spec.key])
+                self.docks[spec.tab_with].raise_()
+
         self._view_menu.addSeparator()
         reset = QAction("Reset layout", self)
         reset.triggered.connect(self.reset_layout)
@@ -48,11 +55,18 @@ class MainWindow(QMainWindow):
         about = QAction("About", self)
         about.triggered.connect(self._about)
         help_menu.addAction(about)
-        self._default_state = self.saveState(LAYOUT_VERSION)
-        self.restore_layout()
+        self._default_state = self.saveState(LAYOUT_VERSION)  # placement before any saved layout
+        self._layout_restored = self.restore_layout()
+        self._first_show = True
         self.statusBar().showMessage("Ready")
 
     # -- panels --------------------------------------------------------------------------------
+    def show_panel(self, key: str) -> None:
+        """Bring a panel's dock to the front (e.g. the tab of a tabbed dock)."""
+        dock = self.docks[key]
+        dock.show()
+        dock.raise_()
+
     def _add_panel(self, spec: PanelSpec) -> None:
         widget = spec.build(self)
         dock = QDockWidget(spec.title, self)
@@ -83,10 +97,28 @@ class MainWindow(QMainWindow):
         self.settings.setValue("window/state", self.saveState(LAYOUT_VERSION))
         self.settings.sync()
 
+    def showEvent(self, event) -> None:  # noqa: N802 (Qt API)
+        super().showEvent(event)
+        if self._first_show:
+            self._first_show = False
+            if not self._layout_restored:
+                self._size_default_docks()
+
+    def _size_default_docks(self) -> None:
+        bottom = [d for d in self.docks.values()
+                  if self.dockWidgetArea(d) == Qt.DockWidgetArea.BottomDockWidgetArea]
+        if bottom:  # the activity strip: a few rows, the work area gets the rest
+            self.resizeDocks(bottom, [130] * len(bottom), Qt.Orientation.Vertical)
+
     def reset_layout(self) -> None:
+        """Every panel visible, in its default place (tabs as registered)."""
         self.restoreState(self._default_state, LAYOUT_VERSION)
         for dock in self.docks.values():
+            dock.setFloating(False)
             dock.show()
+        for key in self._tab_fronts:  # the first panel of each tab group in front
+            self.docks[key].raise_()
+        self._size_default_docks()
 
     # -- messages ------------------------------------------------------------------------------
     def show_error(self, title: str, message: str, details: str = "") -> QMessageBox:

@@ -22,6 +22,7 @@ class PanelSpec:
     target: str  # "module:callable" building the widget from the main window
     area: Qt.DockWidgetArea = Qt.DockWidgetArea.RightDockWidgetArea
     shortcut: str = ""
+    tab_with: str = ""  # key of a panel to share a tabbed dock with (the first one is shown)
 
     def build(self, window) -> "object":
         module, _, attr = self.target.partition(":")
@@ -30,8 +31,10 @@ class PanelSpec:
 
 
 PANELS: list[PanelSpec] = [
+    PanelSpec("inspector", "Hemoglobin inspector", "studio.gui.inspector.panel:InspectorPanel",
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+2"),
     PanelSpec("activity", "Activity", "studio.gui.activity:ActivityPanel",
               Qt.DockWidgetArea.BottomDockWidgetArea, "Ctrl+0"),
     PanelSpec("rig", "Rig control", "studio.gui.rig_panel:RigPanel",
-              Qt.DockWidgetArea.RightDockWidgetArea, "Ctrl+1"),
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+1", tab_with="inspector"),
 ]

@@ -13,7 +13,7 @@ pytestmark = pytest.mark.gui
 def test_every_registered_panel_is_docked_and_toggleable(main_window):
     assert set(main_window.docks) == {spec.key for spec in PANELS}
     for key, dock in main_window.docks.items():
-        assert dock.isVisible(), key
+        assert dock.toggleViewAction().isChecked(), key  # shown (tabbed docks may be behind)
         dock.toggleViewAction().trigger()
         assert not dock.isVisible()
         dock.toggleViewAction().trigger()

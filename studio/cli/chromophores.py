@@ -1,0 +1,92 @@
+"""``studio chromophores``: a texture pair and its camera-pair model → hemoglobin, melanin,
+specular, diffuse, residual and uncertainty maps on disk (EXR and/or 16-bit PNG)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from studio.cli import CliError
+from studio.cli._models import add_model_options, model_from_args
+
+EPILOG = """examples:
+  studio chromophores clear.exr filtered.exr --out maps/
+  studio chromophores clear.png filtered.png --mode temporal --reference ref_clear.png ref_filtered.png --out maps/
+  studio chromophores --sample --out maps/          (the built-in virtual face)
+"""
+
+
+def register(sub) -> None:
+    p = sub.add_parser("chromophores", help="texture pair → hemoglobin/melanin/specular maps",
+                       description=__doc__, epilog=EPILOG,
+                       formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("clear", nargs="?", help="clear camera texture (EXR, 16-bit PNG/TIFF; linear RGB)")
+    p.add_argument("filtered", nargs="?", help="filtered camera texture, same UV layout")
+    p.add_argument("--sample", action="store_true", help="use the built-in sample texture pair")
+    p.add_argument("--out", required=True, type=Path, help="folder for the maps")
+    p.add_argument("--mode", choices=["six", "three", "temporal", "delta"], default="six",
+                   help="six (default), three (RGB, no specular), temporal (melanin from the "
+                        "reference), delta (temporal maps + Δ-hemoglobin against the reference)")
+    p.add_argument("--reference", nargs=2, metavar=("CLEAR", "FILTERED"),
+                   help="reference frame's texture pair (temporal and delta modes)")
+    p.add_argument("--noise", type=float, default=None,
+                   help="per-channel pixel noise σ, linear units (default 0.0015)")
+    p.add_argument("--format", default="exr,png", help="comma list of exr, png (default both)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_model_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from studio.cli.progress import run_with_progress
+    from studio.core.chromophores import DEFAULT_NOISE
+    from studio.core.images import ImageError, read_texture_pair
+    from studio.engine import chromophore_steps as steps
+
+    formats = tuple(f.strip() for f in args.format.split(",") if f.strip())
+    if not set(formats) <= {"exr", "png"}:
+        raise CliError(f"--format takes exr and/or png, got {args.format!r}")
+    noise = DEFAULT_NOISE if args.noise is None else args.noise
+    if args.sample:
+        if args.clear or args.filtered:
+            raise CliError("give texture files or --sample, not both")
+        from studio.synth.sample_texture import make_sample
+
+        sample = make_sample()
+        model = sample.model
+        frame, reference, sat = sample.frames["flushed"], sample.frames["neutral"], 1.0
+    else:
+        if not (args.clear and args.filtered):
+            raise CliError("give the clear and the filtered texture (or --sample)")
+        model = model_from_args(args)
+        try:
+            frame, sat = read_texture_pair(args.clear, args.filtered)
+            reference = None
+            if args.reference:
+                reference, sat_r = read_texture_pair(*args.reference)
+                sat = min(sat, sat_r)
+        except ImageError as exc:
+            raise CliError(str(exc)) from None
+    saturation = None if sat == float("inf") else sat * 0.999
+    mode = args.mode
+    if mode in ("temporal", "delta") and reference is None:
+        raise CliError(f"--mode {mode} needs --reference CLEAR FILTERED")
+    if mode == "six" or mode == "three":
+        result = run_with_progress(steps.run_inversion, frame, model, mode, None, noise, saturation,
+                                   desc=f"{mode} inversion", quiet=args.quiet)
+    else:
+        result = run_with_progress(steps.run_delta, frame, reference, model, noise, saturation,
+                                   desc="temporal inversion", quiet=args.quiet)
+        if mode == "temporal":
+            result.delta_hemoglobin = None
+    prov = {"inputs": "built-in sample" if args.sample else [str(args.clear), str(args.filtered)],
+            "reference": [str(p) for p in args.reference] if args.reference else None,
+            "model": model.to_dict()}
+    paths = run_with_progress(steps.export_maps, result, args.out, formats, prov, desc="writing maps",
+                              quiet=True)
+    summary = result.maps.summary()
+    summary["written"] = [str(p) for p in paths]
+    json.dump(summary, sys.stdout, indent=1)
+    print()
+    return 0

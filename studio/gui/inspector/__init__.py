@@ -1,0 +1,1 @@
+"""The hemoglobin-map inspector panel."""

@@ -1,0 +1,228 @@
+"""A map viewer: one 2-D map with colormap, range controls, histogram, a ROI and a pixel probe.
+
+Built on pyqtgraph: an ImageItem in a locked-aspect ViewBox, a HistogramLUTItem (histogram plus
+draggable levels and gradient), and a RectROI. Emits ``probed(row, col)`` when the user hovers or
+clicks a texel and ``roi_changed(slice_rows, slice_cols)`` when the ROI moves. Masked (NaN)
+texels are drawn transparent over a dark checker so they never read as data.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QPointF, Qt, Signal
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout, QLabel, QVBoxLayout,
+                               QWidget)
+
+#: colormap, symmetric range, display scale (value shown = stored × scale) and unit label per map
+MAP_STYLE = {
+    "hemoglobin": ("inferno", False, 100.0, "% blood"),
+    "melanin": ("cividis", False, 100.0, "% melanin"),
+    "specular": ("CET-L1", False, 1.0, "w_s"),
+    "diffuse": ("CET-L1", False, 1.0, "w_d"),
+    "residual": ("magma", False, 1000.0, "×10⁻³ RMS"),
+    "uncertainty": ("viridis", False, 100.0, "σ % blood"),
+    "delta_hemoglobin": ("CET-D1A", True, 100.0, "Δ % blood"),
+    "clear": (None, False, 1.0, "clear RGB"),
+    "filtered": (None, False, 1.0, "filtered RGB"),
+}
+COLORMAPS = ["inferno", "magma", "viridis", "cividis", "plasma", "turbo", "CET-L1", "CET-D1A", "CET-R4"]
+
+
+def display_rgb(linear: np.ndarray) -> np.ndarray:
+    """Linear white-balanced RGB (H, W, 3) → display values in [0, 1] (sRGB-like 1/2.2 gamma)."""
+    return np.clip(np.nan_to_num(linear), 0.0, 1.0) ** (1 / 2.2)
+
+
+class MapView(QWidget):
+    """Shows one map; the caller gives data with :meth:`show_map`."""
+
+    probed = Signal(int, int)
+    roi_changed = Signal(object, object)
+
+    def __init__(self, parent: QWidget | None = None):
+        super().__init__(parent)
+        self.name = ""
+        self.data: np.ndarray | None = None
+        self.graphics = pg.GraphicsLayoutWidget()
+        self.graphics.setBackground("#1e1e1e")
+        self.view = self.graphics.addViewBox(lockAspect=True, invertY=True)
+        self.view.setMenuEnabled(False)
+        # autoDownsample: a 4-Mtexel map is reduced to screen resolution before colour mapping
+        self.image = pg.ImageItem(axisOrder="row-major", autoDownsample=True)
+        self.view.addItem(self.image)
+        self.hist = pg.HistogramLUTItem(image=self.image, orientation="vertical")
+        self.graphics.addItem(self.hist)
+        self.roi = pg.RectROI([0, 0], [10, 10], pen=pg.mkPen("#3fd0ff", width=2))
+        self.roi.addScaleHandle([1, 1], [0, 0])
+        self.view.addItem(self.roi)
+        self.roi.sigRegionChanged.connect(self._emit_roi)
+        self.marker = pg.ScatterPlotItem(size=14, symbol="+", pen=pg.mkPen("#ffffff", width=2), brush=None)
+        self.view.addItem(self.marker)
+        self.pinned = False
+        self.graphics.scene().sigMouseMoved.connect(self._hover)
+        self.graphics.scene().sigMouseClicked.connect(self._click)
+
+        self.cmap = QComboBox()
+        self.cmap.addItems(COLORMAPS)
+        self.cmap.setToolTip("Colormap")
+        self.cmap.currentTextChanged.connect(self._apply_cmap)
+        self.auto = QCheckBox("Auto range")
+        self.auto.setChecked(True)
+        self.auto.setToolTip("Levels from the 1st-99th percentile of the valid texels")
+        self.auto.toggled.connect(self._auto_toggled)
+        self.lo = QDoubleSpinBox()
+        self.hi = QDoubleSpinBox()
+        for box in (self.lo, self.hi):
+            box.setDecimals(3)
+            box.setRange(-1e6, 1e6)
+            box.setKeyboardTracking(False)
+            box.valueChanged.connect(self._manual_levels)
+        self.unit = QLabel("")
+        self.unit.setMinimumWidth(90)
+        controls = QHBoxLayout()
+        controls.addWidget(QLabel("Colormap"))
+        controls.addWidget(self.cmap)
+        controls.addSpacing(12)
+        controls.addWidget(self.auto)
+        controls.addWidget(QLabel("min"))
+        controls.addWidget(self.lo)
+        controls.addWidget(QLabel("max"))
+        controls.addWidget(self.hi)
+        controls.addWidget(self.unit)
+        controls.addStretch(1)
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.addLayout(controls)
+        lay.addWidget(self.graphics, 1)
+        self.hist.sigLevelsChanged.connect(self._levels_from_hist)
+        self._updating = False
+
+    # -- data --------------------------------------------------------------------------------
+    def show_map(self, name: str, data: np.ndarray) -> None:
+        """Display a map (H, W) or an RGB texture (H, W, 3) in linear units."""
+        first = self.data is None or self.data.shape[:2] != data.shape[:2]
+        self.name = name
+        cmap, symmetric, scale, unit = MAP_STYLE.get(name, ("viridis", False, 1.0, ""))
+        self.scale = scale
+        if data.ndim == 3:
+            self.data = data
+            self.image.setImage(display_rgb(data[..., :3]), autoLevels=False, levels=(0, 1))
+            self.hist.hide()
+            self.unit.setText(unit)
+            for w in (self.cmap, self.auto, self.lo, self.hi):
+                w.setEnabled(False)
+        else:
+            self.data = data.astype(np.float32) * scale
+            self.hist.show()
+            for w in (self.cmap, self.auto):
+                w.setEnabled(True)
+            self.unit.setText(unit)
+            self._updating = True
+            self.cmap.setCurrentText(cmap)
+            self._updating = False
+            self.image.setImage(self.data, autoLevels=False)
+            self._apply_cmap(cmap)
+            if self.auto.isChecked():
+                self.set_levels(*self.auto_levels(symmetric))
+            else:
+                self._manual_levels()
+        if first:
+            h, w = data.shape[:2]
+            self.view.setRange(xRange=(0, w), yRange=(0, h), padding=0.02)
+            self.roi.setPos([w * 0.35, h * 0.45])
+            self.roi.setSize([w * 0.12, h * 0.12])
+
+    def auto_levels(self, symmetric: bool = False) -> tuple[float, float]:
+        """1st-99th percentile of finite values (symmetric about 0 for difference maps)."""
+        vals = self.data[np.isfinite(self.data)] if self.data is not None else np.array([])
+        if vals.size == 0:
+            return 0.0, 1.0
+        if vals.size > 400_000:
+            vals = vals[:: vals.size // 400_000]
+        lo, hi = np.percentile(vals, [1, 99])
+        if symmetric:
+            m = max(abs(lo), abs(hi), 1e-9)
+            return -m, m
+        return float(lo), float(hi if hi > lo else lo + 1e-6)
+
+    def set_levels(self, lo: float, hi: float) -> None:
+        self._updating = True
+        self.hist.setLevels(lo, hi)
+        self.lo.setValue(lo)
+        self.hi.setValue(hi)
+        self._updating = False
+
+    def levels(self) -> tuple[float, float]:
+        return tuple(self.hist.getLevels())
+
+    def _apply_cmap(self, name: str) -> None:
+        if self._updating or self.data is None or self.data.ndim == 3:
+            return
+        self.hist.gradient.setColorMap(pg.colormap.get(name))
+
+    def _auto_toggled(self, on: bool) -> None:
+        self.lo.setEnabled(not on)
+        self.hi.setEnabled(not on)
+        if on and self.data is not None and self.data.ndim == 2:
+            self.set_levels(*self.auto_levels(MAP_STYLE.get(self.name, (0, False))[1]))
+
+    def _manual_levels(self) -> None:
+        if self._updating or self.auto.isChecked():
+            return
+        self.hist.setLevels(self.lo.value(), self.hi.value())
+
+    def _levels_from_hist(self) -> None:
+        if self._updating:
+            return
+        lo, hi = self.hist.getLevels()
+        self._updating = True
+        self.lo.setValue(lo)
+        self.hi.setValue(hi)
+        self._updating = False
+        if self.auto.isChecked() and self.graphics.underMouse():
+            self.auto.setChecked(False)  # the user dragged the levels: keep them
+
+    # -- probe and ROI -----------------------------------------------------------------------
+    def texel_at(self, scene_pos: QPointF) -> tuple[int, int] | None:
+        if self.data is None:
+            return None
+        p = self.view.mapSceneToView(scene_pos)
+        col, row = int(np.floor(p.x())), int(np.floor(p.y()))
+        h, w = self.data.shape[:2]
+        return (row, col) if 0 <= row < h and 0 <= col < w else None
+
+    def probe(self, row: int, col: int, pin: bool = False) -> None:
+        """Mark a texel and emit ``probed``; a pinned probe ignores hovering until unpinned."""
+        if pin:
+            self.pinned = True
+        self.marker.setData([col + 0.5], [row + 0.5])
+        self.probed.emit(row, col)
+
+    def _hover(self, pos) -> None:
+        if self.pinned:
+            return
+        hit = self.texel_at(pos)
+        if hit:
+            self.probed.emit(*hit)
+
+    def _click(self, event) -> None:
+        hit = self.texel_at(event.scenePos())
+        if hit and event.button() == Qt.MouseButton.LeftButton:
+            self.pinned = not (self.pinned and event.double())
+            self.probe(*hit, pin=True)
+
+    def roi_slices(self) -> tuple[slice, slice]:
+        pos, size = self.roi.pos(), self.roi.size()
+        h, w = self.data.shape[:2] if self.data is not None else (0, 0)
+        r0, c0 = max(int(pos.y()), 0), max(int(pos.x()), 0)
+        r1, c1 = min(int(pos.y() + size.y()), h), min(int(pos.x() + size.x()), w)
+        return slice(r0, max(r1, r0 + 1)), slice(c0, max(c1, c0 + 1))
+
+    def set_roi(self, rows: slice, cols: slice) -> None:
+        self.roi.setPos([cols.start, rows.start])
+        self.roi.setSize([cols.stop - cols.start, rows.stop - rows.start])
+
+    def _emit_roi(self) -> None:
+        if self.data is not None:
+            self.roi_changed.emit(*self.roi_slices())

@@ -51,6 +51,9 @@ def run(args) -> int:
     if args.sample:
         if args.clear or args.filtered:
             raise CliError("give texture files or --sample, not both")
+        if args.model or args.camera or args.filter_name or args.illuminant or args.reference:
+            raise CliError("--sample brings its own camera pair and reference frame; drop "
+                           "--model/--camera/--filter/--illuminant/--reference")
         from studio.synth.sample_texture import make_sample
 
         sample = make_sample()

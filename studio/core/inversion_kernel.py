@@ -153,6 +153,24 @@ def _reduced_normal(pix, val, du, dv, nch, spec, wd, ws, s_ll, s_l):
 
 
 @nb.njit(**_inl)
+def _read_texel(pixels, t, nch, saturation, pix):
+    """Copy texel t's first nch channels into pix; STATUS_* of the worst problem found
+    (NaN/inf first, then zero/negative, then saturated)."""
+    st = STATUS_OK
+    for c in range(nch):
+        x = float(pixels[t, c])
+        pix[c] = x
+        if not math.isfinite(x):
+            st = STATUS_NONFINITE
+        elif st == STATUS_OK:
+            if x <= 0.0:
+                st = STATUS_NONPOSITIVE
+            elif x >= saturation:
+                st = STATUS_SATURATED
+    return st
+
+
+@nb.njit(**_inl)
 def _start(pix, nch, mode, lut, cand, feat_mean, feat_axes, q_lo, q_inv_step, f, val, alt):
     """Best candidate (u, v, cost) from the invariant-feature table; the next best → alt (u, v, cost).
 
@@ -326,17 +344,7 @@ def invert_texels(pixels, lut, mode, cand, feat_mean, feat_axes, q_lo, q_inv_ste
         pu = 0.0
         pv = 0.0
         for t in range(ck * CHUNK, min(n, (ck + 1) * CHUNK)):
-            st = STATUS_OK
-            for c in range(nch):
-                x = float(pixels[t, c])
-                pix[c] = x
-                if not math.isfinite(x):
-                    st = STATUS_NONFINITE
-                elif st == STATUS_OK:
-                    if x <= 0.0:
-                        st = STATUS_NONPOSITIVE
-                    elif x >= saturation:
-                        st = STATUS_SATURATED
+            st = _read_texel(pixels, t, nch, saturation, pix)
             if st != STATUS_OK:
                 for k in range(N_OUT):
                     out[k, t] = nan
@@ -422,17 +430,7 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
         qvec = np.empty(6)
         pv = 0.3
         for t in range(ck * CHUNK, min(n, (ck + 1) * CHUNK)):
-            st = STATUS_OK
-            for c in range(6):
-                x = float(pixels[t, c])
-                pix[c] = x
-                if not math.isfinite(x):
-                    st = STATUS_NONFINITE
-                elif st == STATUS_OK:
-                    if x <= 0.0:
-                        st = STATUS_NONPOSITIVE
-                    elif x >= saturation:
-                        st = STATUS_SATURATED
+            st = _read_texel(pixels, t, 6, saturation, pix)
             u = float(ref_u[t])
             if st == STATUS_OK and not (u >= 0.0 and u <= 1.0):
                 st = STATUS_NO_REFERENCE

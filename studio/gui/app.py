@@ -24,7 +24,15 @@ def run_gui(setup=None) -> int:
 
     app = make_app()
     window = MainWindow()
+    # load (or, on a first run, compile) the numerical kernels while the user looks around
+    window.engine_bridge.submit(lambda ctx: _warm(ctx), name="prepare numerical kernels")
     if setup is not None:
         setup(window)
     window.show()
     return app.exec()
+
+
+def _warm(ctx) -> float:
+    from studio.core.warmup import warm_up
+
+    return warm_up(ctx.progress)

@@ -276,11 +276,11 @@ def invert(pixels, model: SixPrimaryModel, mode: str = "six", reference=None, *,
         if kmode == IK.MODE_TEMPORAL:
             IK.invert_temporal(flat[start:stop], lut, ref_u[start:stop], ref_v[start:stop], sat,
                                float(noise), model.melanin_max, model.hemoglobin_max,
-                               out[:, start:stop], status[start:stop])
+                               out, status, start)
         else:
             IK.invert_texels(flat[start:stop], lut, kmode, st.cand, st.mean, st.axes, st.q_lo, st.q_inv_step, sat, int(iterations),
                              1e-5, float(noise), 2.0 * float(noise), model.melanin_max,
-                             model.hemoglobin_max, out[:, start:stop], status[start:stop])
+                             model.hemoglobin_max, out, status, start)
         if progress is not None:
             progress(stop / n, f"{mode}: {stop:,}/{n:,} texels")
     seconds = time.perf_counter() - t0

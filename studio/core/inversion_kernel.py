@@ -310,7 +310,7 @@ def _solve(pix, nch, mode, lut, u, v, iters, tol, noise, val, du, dv, res, bail_
 
 @nb.njit(parallel=True, **_jit)
 def invert_texels(pixels, lut, mode, cand, feat_mean, feat_axes, q_lo, q_inv_step, saturation,
-                  iters, tol, noise, retry_rms, mel_max, hb_max, out, status):
+                  iters, tol, noise, retry_rms, mel_max, hb_max, out, status, base):
     """Invert N texels in six- or three-channel mode (temporal mode: :func:`invert_temporal`).
 
     pixels (N, 6) float32/64 (three mode reads the first 3 channels); lut (Nm, Nh, 6) float32;
@@ -318,8 +318,10 @@ def invert_texels(pixels, lut, mode, cand, feat_mean, feat_axes, q_lo, q_inv_ste
     noise: per-channel σ for the uncertainties and the stopping rule; retry_rms: a texel whose RMS
     residual stays above this is refined again from the next-best candidate; mel_max/hb_max:
     cube-law range tops.
-    out (N_OUT, N) float32 ← hemoglobin, melanin, w_d, w_s, RMS residual, σ(hemoglobin),
-    σ(melanin), u, v; status (N,) uint8 ← STATUS_*.
+    out (N_OUT, M) float32 ← hemoglobin, melanin, w_d, w_s, RMS residual, σ(hemoglobin),
+    σ(melanin), u, v; status (M,) uint8 ← STATUS_*; texel t of this block goes to column
+    base + t (whole arrays are passed, never column slices: a slice would change the array
+    layout numba compiles for, and a block of a large texture would trigger a fresh compile).
 
     Up to three attempts per texel, best kept: (0) the previous texel's solution (textures are
     spatially coherent; chunks are fixed, so results do not depend on threading); (1) the table's
@@ -347,8 +349,8 @@ def invert_texels(pixels, lut, mode, cand, feat_mean, feat_axes, q_lo, q_inv_ste
             st = _read_texel(pixels, t, nch, saturation, pix)
             if st != STATUS_OK:
                 for k in range(N_OUT):
-                    out[k, t] = nan
-                status[t] = st
+                    out[k, base + t] = nan
+                status[base + t] = st
                 have_prev = False
                 continue
             alt[0] = -1.0
@@ -379,17 +381,17 @@ def invert_texels(pixels, lut, mode, cand, feat_mean, feat_axes, q_lo, q_inv_ste
             pu = u
             pv = v
             have_prev = True
-            out[O_HB, t] = hb_max * v * v * v
-            out[O_MEL, t] = mel_max * u * u * u
-            out[O_WD, t] = res[2]
-            out[O_WS, t] = res[3]
-            out[O_RES, t] = math.sqrt(res[4] / nch)
+            out[O_HB, base + t] = hb_max * v * v * v
+            out[O_MEL, base + t] = mel_max * u * u * u
+            out[O_WD, base + t] = res[2]
+            out[O_WS, base + t] = res[3]
+            out[O_RES, base + t] = math.sqrt(res[4] / nch)
             # σ of the physical value: d(max·x³)/dx · σ_x, σ_x = noise·√var
-            out[O_SIG_HB, t] = 3.0 * hb_max * v * v * noise * math.sqrt(res[6])
-            out[O_SIG_MEL, t] = 3.0 * mel_max * u * u * noise * math.sqrt(res[5])
-            out[O_U, t] = u
-            out[O_V, t] = v
-            status[t] = STATUS_RANGE if res[7] > 0.0 else STATUS_OK
+            out[O_SIG_HB, base + t] = 3.0 * hb_max * v * v * noise * math.sqrt(res[6])
+            out[O_SIG_MEL, base + t] = 3.0 * mel_max * u * u * noise * math.sqrt(res[5])
+            out[O_U, base + t] = u
+            out[O_V, base + t] = v
+            status[base + t] = STATUS_RANGE if res[7] > 0.0 else STATUS_OK
 
 
 @nb.njit(**_inl)
@@ -407,7 +409,7 @@ def _cell_line(lut, i, fm, j, nh1, pvec, qvec):
 
 
 @nb.njit(parallel=True, **_jit)
-def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_max, out, status):
+def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_max, out, status, base):
     """Temporal mode: melanin coordinate u fixed per texel (ref_u), solve v, w_d, w_s exactly.
 
     For fixed u the bilinear LUT is, on each v-cell, a line P + Q·v. With z = w_d·v the model
@@ -436,8 +438,8 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
                 st = STATUS_NO_REFERENCE
             if st != STATUS_OK:
                 for k in range(N_OUT):
-                    out[k, t] = nan
-                status[t] = st
+                    out[k, base + t] = nan
+                status[base + t] = st
                 continue
             gm = u * nm1
             i = min(int(gm), nm1 - 1)
@@ -543,13 +545,13 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
                 r = wd * (pvec[c] + qvec[c] * v) + ws - pix[c]
                 cost += r * r
             pv = v
-            out[O_HB, t] = hb_max * v * v * v
-            out[O_MEL, t] = mel_max * u * u * u
-            out[O_WD, t] = wd
-            out[O_WS, t] = ws
-            out[O_RES, t] = math.sqrt(cost / 6.0)
-            out[O_SIG_HB, t] = 3.0 * hb_max * v * v * noise * math.sqrt(var_v)
-            out[O_SIG_MEL, t] = nan
-            out[O_U, t] = u
-            out[O_V, t] = v
-            status[t] = STATUS_RANGE if edge else STATUS_OK
+            out[O_HB, base + t] = hb_max * v * v * v
+            out[O_MEL, base + t] = mel_max * u * u * u
+            out[O_WD, base + t] = wd
+            out[O_WS, base + t] = ws
+            out[O_RES, base + t] = math.sqrt(cost / 6.0)
+            out[O_SIG_HB, base + t] = 3.0 * hb_max * v * v * noise * math.sqrt(var_v)
+            out[O_SIG_MEL, base + t] = nan
+            out[O_U, base + t] = u
+            out[O_V, base + t] = v
+            status[base + t] = STATUS_RANGE if edge else STATUS_OK

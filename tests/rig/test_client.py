@@ -24,10 +24,16 @@ from studio.rig.riglog import read_rig_log
 from rig_figures import FIGURES
 
 
+# Generous waits for (re)connection: with bytes dropped on purpose a handshake can take several
+# attempts, and on a loaded 2-core CI machine the 50 ms reply timeouts fire more often. These
+# are upper bounds, not sleeps; the invariants below are what the tests check.
+READY_S = 20
+
+
 def make(url, **kw) -> RigClient:
     kw.setdefault("backoff", (0.05, 0.2))
     client = RigClient(url, **kw).start()
-    assert client.wait_ready(5), (client.state, client.detail)
+    assert client.wait_ready(READY_S), (client.state, client.detail)
     return client
 
 
@@ -121,7 +127,7 @@ def test_dropped_bytes_and_garbage_lose_nothing_silently(sim_name, drop, garbage
     want = 0
     for i in range(150):
         panel, on = i % 9 + 1, (i // 9) % 2 == 0
-        if not client.wait_ready(5):
+        if not client.wait_ready(READY_S):
             pytest.fail(f"never reconnected: {client.detail}")
         try:
             r = client.call(P.light(panel, on))
@@ -135,7 +141,7 @@ def test_dropped_bytes_and_garbage_lose_nothing_silently(sim_name, drop, garbage
     counts = executed_once(dev)
     executed_ids = {rid for rid, _ in counts}
     assert all(rid in executed_ids for rid in ok_ids)  # OK means it ran (once)
-    assert client.wait_ready(5)
+    assert client.wait_ready(READY_S)
     st = client.read_status()
     assert st.lights == dev.snapshot()["lights"]  # the client reports the board's truth
     FIGURES[f"sim faults drop={drop} garbage={garbage}"] = (

@@ -304,7 +304,7 @@ def fit_reflectance(spectra, model: SkinModel | None = None, *, free: tuple[str,
                                            model._band_idx, model._band_w)
     by_param = {}
     at_bound = np.zeros(n, dtype=bool)
-    for k, name in enumerate(free):
+    for name in free:
         pos = specs[name].position(np.where(valid, params[name], specs[name].default))
         b = valid & ((pos < 0.01) | (pos > 0.99))
         by_param[name] = b

@@ -100,7 +100,7 @@ class InspectorPanel(QWidget):
         bar.addStretch(1)
 
         self.tabs = QTabBar()
-        for key, label in TABS:
+        for _key, label in TABS:
             self.tabs.addTab(label)
         self.tabs.currentChanged.connect(self._show_current)
         self.view = MapView()

@@ -27,6 +27,7 @@ MAP_UNITS = {"hemoglobin": "volume fraction of blood in the dermis",
              "specular": "specular weight (pixel units)", "diffuse": "diffuse weight (pixel units)",
              "residual": "RMS residual (pixel units)", "uncertainty": "1-sigma of hemoglobin (volume fraction)",
              "delta_hemoglobin": "hemoglobin minus the reference frame's (volume fraction)",
+             "relative_change": "hemoglobin / the reference frame's − 1 (fraction)",
              "status": "0 ok, 1 NaN/inf, 2 zero/negative, 3 saturated, 4 at lookup range, 5 no reference"}
 
 

@@ -34,6 +34,16 @@ class ChromophoreResult:
     delta_hemoglobin: np.ndarray | None = None
     summary: dict | None = None
 
+    @property
+    def relative_change(self) -> np.ndarray | None:
+        """Hemoglobin now / reference − 1 per texel. More robust than Δ in volume fraction: the
+        lookup surfaces' population skin parameters rescale Ch per subject but barely its ratio
+        (semi-synthetic test on real spectra, docs/science.md §5)."""
+        if self.delta_hemoglobin is None or self.reference is None:
+            return None
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return self.maps.hemoglobin / self.reference.hemoglobin - 1.0
+
     def __post_init__(self) -> None:
         if self.summary is None:
             self.summary = self.maps.summary()
@@ -94,6 +104,7 @@ def export_maps(ctx, result: ChromophoreResult, folder: str | Path, formats=("ex
     maps["status"] = m.status.astype(np.float32)
     if result.delta_hemoglobin is not None:
         maps["delta_hemoglobin"] = result.delta_hemoglobin
+        maps["relative_change"] = result.relative_change
     prov = {"mode": m.mode, "noise": m.noise, "model": m.model_name, "summary": m.summary(),
             **(provenance or {})}
     ctx.progress(0.0, f"writing {len(maps)} maps")

@@ -47,6 +47,9 @@ def test_sample_delta_run_probe_and_roi(inspector, qtbot):
     m = result.maps
     assert info["hemoglobin"] == pytest.approx(float(m.hemoglobin[120, 80]))
     assert info["delta"] == pytest.approx(float(result.delta_hemoglobin[120, 80]))
+    ratio = truth.truth["flushed"]["hemoglobin"] / truth.truth["neutral"]["hemoglobin"] - 1
+    cheeks = truth.skin.regions["cheeks"] > 0.8
+    assert np.nanmedian(result.relative_change[cheeks]) == pytest.approx(np.median(ratio[cheeks]), abs=0.1)
     assert "±" in inspector.probe_widget.labels["hemoglobin"].text()
     np.testing.assert_allclose(info["model_values"], info["values"], atol=0.01)
 
@@ -81,7 +84,8 @@ def test_export_writes_exr_and_png_maps(inspector, qtbot, tmp_path):
     with qtbot.waitSignal(inspector.exported, timeout=60000) as sig:
         inspector.export(tmp_path / "maps")
     names = {p.split("/")[-1] for p in sig.args[0]}
-    for m in ("hemoglobin", "melanin", "specular", "diffuse", "residual", "uncertainty", "delta_hemoglobin"):
+    for m in ("hemoglobin", "melanin", "specular", "diffuse", "residual", "uncertainty", "delta_hemoglobin",
+              "relative_change"):
         assert f"{m}.exr" in names and f"{m}.png" in names
     back = read_image(tmp_path / "maps" / "hemoglobin.exr").pixels[..., 0]
     np.testing.assert_array_equal(back, result.maps.hemoglobin)

@@ -23,6 +23,7 @@ MAP_STYLE = {
     "residual": ("magma", False, 1000.0, "×10⁻³ RMS"),
     "uncertainty": ("viridis", False, 100.0, "σ % blood"),
     "delta_hemoglobin": ("CET-D1A", True, 100.0, "Δ % blood"),
+    "relative_change": ("CET-D1A", True, 100.0, "% change"),
     "clear": (None, False, 1.0, "clear RGB"),
     "filtered": (None, False, 1.0, "filtered RGB"),
 }

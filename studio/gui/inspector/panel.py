@@ -29,7 +29,8 @@ MODES = [("six", "Six primaries (RGB + filtered)"), ("three", "Three (RGB only, 
          ("temporal", "Temporal (melanin from reference)"), ("delta", "Δ hemoglobin vs reference")]
 TABS = [("hemoglobin", "Hemoglobin"), ("melanin", "Melanin"), ("specular", "Specular"),
         ("diffuse", "Diffuse"), ("residual", "Residual"), ("uncertainty", "Uncertainty"),
-        ("delta_hemoglobin", "Δ Hemoglobin"), ("clear", "Clear RGB"), ("filtered", "Filtered RGB")]
+        ("delta_hemoglobin", "Δ Hemoglobin"), ("relative_change", "Change %"), ("clear", "Clear RGB"),
+        ("filtered", "Filtered RGB")]
 
 
 class InspectorPanel(QWidget):
@@ -267,7 +268,7 @@ class InspectorPanel(QWidget):
         for i, (key, _) in enumerate(TABS):
             if key in ("clear", "filtered"):
                 enabled = self.pixels is not None
-            elif key == "delta_hemoglobin":
+            elif key in ("delta_hemoglobin", "relative_change"):
                 enabled = have and self.result.delta_hemoglobin is not None
             else:
                 enabled = have
@@ -285,6 +286,8 @@ class InspectorPanel(QWidget):
             return None
         if key == "delta_hemoglobin":
             return self.result.delta_hemoglobin
+        if key == "relative_change":
+            return self.result.relative_change
         return getattr(self.result.maps, key)
 
     def show_map(self, key: str) -> None:
@@ -309,6 +312,7 @@ class InspectorPanel(QWidget):
                 "uncertainty": m.uncertainty, "residual": m.residual}
         if self.result.delta_hemoglobin is not None:
             maps["delta_hemoglobin"] = self.result.delta_hemoglobin
+            maps["relative_change"] = self.result.relative_change
         scales = {k: (MAP_STYLE[k][2], MAP_STYLE[k][3]) for k in maps}
         self.roi_table.update_stats(roi_statistics(maps, rows, cols), scales)
 

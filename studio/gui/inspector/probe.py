@@ -81,8 +81,9 @@ class ProbeWidget(QWidget):
         self.labels["status"].setText(status + f"   ({m.mode} mode)")
         if result.delta_hemoglobin is not None:
             d = float(result.delta_hemoglobin[row, col])
-            info["delta"] = d
-            self.labels["delta"].setText(f"{d * 100:+.3f} % blood")
+            rel = float(result.relative_change[row, col])
+            info["delta"], info["relative_change"] = d, rel
+            self.labels["delta"].setText(f"{d * 100:+.3f} % blood  ({rel * 100:+.1f} % of the reference)")
         else:
             self.labels["delta"].setText("–  (no reference frame)")
         if np.isfinite(hb) and model is not None:

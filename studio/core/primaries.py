@@ -16,8 +16,8 @@ therefore ``light_vector`` = (1, …, 1) in this convention; ``light_raw`` holds
 The lookup surfaces (thesis Fig. 3.5) tabulate the diffuse part LUT_c(Cm, Ch) over a grid of
 melanin and hemoglobin on a cube law, Cm = Cm_max·u³, Ch = Ch_max·v³ with u, v ∈ [0, 1]
 (Jimenez et al. 2010, §4: Cm ∈ (0, 0.5], Ch ∈ (0, 0.32]), so light skin and low blood get most
-nodes. The other skin parameters are held at the skin model's defaults (population medians of
-real skin) unless given.
+nodes. The other skin parameters are held at ``[lookup_surfaces]`` of the skin model's resource
+file (tuned on real skin spectra in camera space) unless given.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from studio.core.skin import PARAM_NAMES, SkinModel, default_model
+from studio.core.skin import PARAM_NAMES, SkinModel, default_model, lookup_surface_params
 from studio.core.spectra import N_BANDS, check_spectral
 
 __all__ = ["SixPrimaryModel", "CHANNELS", "MODEL_FORMAT"]
@@ -59,7 +59,8 @@ class SixPrimaryModel:
     lut_size : nodes (melanin, hemoglobin) of the lookup surfaces.
     melanin_max, hemoglobin_max : top of the cube-law ranges (volume fractions).
     skin_params : values for the skin parameters other than melanin and hemoglobin used by the
-        lookup surfaces (default: the skin model's defaults).
+        lookup surfaces and by :meth:`render` (default: :func:`~studio.core.skin.lookup_surface_params`;
+        given values override those).
     name : free text shown in the GUI and written to saved models.
     """
 
@@ -78,7 +79,7 @@ class SixPrimaryModel:
         if self.illuminant.shape != (N_BANDS,) or np.any(self.illuminant < 0):
             raise ValueError("illuminant must be (33,) and non-negative")
         self.skin = skin or default_model()
-        self.skin_params = {k: float(v) for k, v in (skin_params or {}).items()}
+        self.skin_params = {**lookup_surface_params(), **{k: float(v) for k, v in (skin_params or {}).items()}}
         bad = set(self.skin_params) - (set(PARAM_NAMES) - {"melanin", "hemoglobin"})
         if bad:
             raise TypeError(f"skin_params may not set {sorted(bad)}")

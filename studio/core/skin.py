@@ -37,7 +37,7 @@ from studio.core.spectra import (FINE_WAVELENGTHS, N_BANDS, WAVELENGTHS, band_ma
 from studio.resources import resource_path
 
 __all__ = ["PARAM_NAMES", "ParameterSpec", "SkinModel", "SkinFit", "fit_reflectance",
-           "default_model"]
+           "default_model", "lookup_surface_params"]
 
 #: Order of the model's parameters (kernel vector order). Units in :attr:`SkinModel.parameters`.
 PARAM_NAMES = ("melanin", "melanin_blend", "hemoglobin", "oxygenation", "epidermis_thickness",
@@ -183,6 +183,16 @@ class SkinModel:
 
 
 _DEFAULT: SkinModel | None = None
+
+
+def lookup_surface_params() -> dict[str, float]:
+    """The skin parameters six-primary lookup surfaces hold fixed (``[lookup_surfaces]`` in
+    ``resources/skin/skin_model.toml``: tuned on real skin in camera space, see there)."""
+    table = _load_config().get("lookup_surfaces", {})
+    unknown = set(table) - set(PARAM_NAMES)
+    if unknown:
+        raise ValueError(f"skin_model.toml [lookup_surfaces]: unknown parameter(s) {sorted(unknown)}")
+    return {k: float(v) for k, v in table.items()}
 
 
 def default_model() -> SkinModel:

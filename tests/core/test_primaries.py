@@ -19,7 +19,7 @@ def test_white_diffuser_reads_one_and_specular_adds_to_every_channel(pair_model)
 
 
 def test_render_is_projection_of_the_skin_model(pair_model):
-    r = pair_model.skin.reflectance(0.05, 0.01)
+    r = pair_model.skin.reflectance(0.05, 0.01, **pair_model.skin_params)
     px = pair_model.render(0.05, 0.01, diffuse=0.7)
     resp = np.concatenate([pair_model.clear_response, pair_model.filtered_response], axis=1)
     expected = 0.7 * (r[:, None] * resp * pair_model.illuminant[:, None]).sum(0) / (resp * pair_model.illuminant[:, None]).sum(0)

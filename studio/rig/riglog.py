@@ -17,7 +17,7 @@ import json
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 DEFAULT_NAME = "rig-log.jsonl"
 
@@ -31,16 +31,23 @@ def resolve_log_path(path: str | Path) -> Path:
 
 
 class RigLog:
-    """Append-only JSON-lines writer, safe to call from any thread."""
+    """Append-only JSON-lines writer, safe to call from any thread.
 
-    def __init__(self, path: str | Path):
+    ``clock`` (optional) returns the ``(t, mono)`` pair stamped on each record; the default is
+    the host's ``(time.time(), time.monotonic())``. The virtual rig passes its simulated clock
+    so synthetic sessions get rig logs in exactly this format.
+    """
+
+    def __init__(self, path: str | Path, clock: Callable[[], tuple[float, float]] | None = None):
         self.path = resolve_log_path(path)
+        self._clock = clock or (lambda: (time.time(), time.monotonic()))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.path, "a", encoding="utf-8", buffering=1)
         self._lock = threading.Lock()
 
     def write(self, kind: str, **fields: Any) -> dict:
-        record = {"t": round(time.time(), 6), "mono": round(time.monotonic(), 6), "kind": kind}
+        t, mono = self._clock()
+        record = {"t": round(t, 6), "mono": round(mono, 6), "kind": kind}
         record.update(fields)
         text = json.dumps(record, separators=(",", ":"), default=str)
         with self._lock:

@@ -35,8 +35,8 @@ UV_SPAN_MM = 225.0
 Y_OFFSET_MM = -140.0
 
 #: Names of the soft region masks :meth:`FaceLayout.regions` returns.
-REGION_NAMES = ("face", "forehead", "brows", "eyes", "eyelids", "under_eyes", "nose", "cheeks",
-                "lips", "chin", "t_zone", "skin")
+REGION_NAMES = ("face", "forehead", "brows", "eyes", "eyelids", "under_eyes", "nose", "nostrils",
+                "cheeks", "lips", "chin", "t_zone", "skin")
 
 
 def uv_grid(size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -103,6 +103,7 @@ class FaceLayout:
         """Soft masks in [0, 1] of the named regions (:data:`REGION_NAMES`) at face mm (x, y).
 
         ``eyes`` is the open palpebral fissure (eyeball, not skin); ``skin`` is everything else.
+        ``nostrils`` are the openings under the nose tip (cavities: renderers darken them).
         ``t_zone`` is the forehead, nose and chin: the oily, sebum-rich zone (Pierard et al.
         2004, "Seborrhoea", dermatology review: sebaceous gland density is highest there).
         """
@@ -131,6 +132,7 @@ class FaceLayout:
         tip = _ellipse(x, y, 0.0, self.nose_tip_y, 11.0, 9.0, soft=0.5)
         alae = _ellipse(ax, y, self.nose_width - 4.0, self.nose_tip_y + 3.0, 7.0, 6.0, soft=0.5)
         nose = np.maximum(np.maximum(bridge, tip), alae)
+        nostrils = _ellipse(ax, y, 6.5, self.nose_tip_y - 5.5, 3.8, 2.2, soft=0.6)
         cheeks = _ellipse(ax, y, self.cheek_x, self.cheek_y, 26.0, 22.0, soft=0.9) * (1.0 - nose)
         # lips: upper and lower vermilion with a cupid's bow, tapering to the corners
         tx = np.clip(ax / self.mouth_rx, 0.0, 1.0)
@@ -146,7 +148,7 @@ class FaceLayout:
         t_zone = np.maximum(np.maximum(forehead * _smoothstep((40.0 - ax) / 25.0), nose), chin * 0.8)
         skin = 1.0 - eyes
         out = {"face": face, "forehead": forehead, "brows": brows, "eyes": eyes, "eyelids": eyelids,
-               "under_eyes": under * (1.0 - eyes) * (1.0 - eyelids), "nose": nose, "cheeks": cheeks,
+               "under_eyes": under * (1.0 - eyes) * (1.0 - eyelids), "nose": nose, "nostrils": nostrils, "cheeks": cheeks,
                "lips": lips, "chin": chin, "t_zone": t_zone, "skin": skin}
         return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
 

@@ -26,7 +26,7 @@ Maps, units and ranges (float32, (size, size)):
     Specular weight ρ_s: the ``w_s`` of the pixel convention (:mod:`studio.core.primaries`) that
     the surface would show at the peak of a mirror-aligned lobe; renderers multiply it by the
     lobe shape (≤ 1). 0.02–0.04 on dry skin, up to ≈ 0.10 on the oily T-zone (forehead, nose,
-    chin; sebum), ≈ 0.08 on the moist lips, ≈ 0.01 on brow hair, 0.6 on the wet eyes.
+    chin; sebum), ≈ 0.08 on the moist lips, ≈ 0.01 on brow hair, 0.15 on the wet eyes.
 ``detail``
     Pore-scale albedo modulation, dimensionless, mean ≈ 1 (0.8–1.1): pores (≈ 0.1–0.25 mm dark
     dots, densest on the nose and cheeks), fine wrinkles (forehead lines, crow's feet) and
@@ -260,7 +260,7 @@ def make_skin_maps(size: int, seed: int, *, melanin_base: float = 0.043,
     detail = (1.0 + 0.03 * micro - 0.18 * np.clip(pore, 0.0, 1.0) - 0.06 * (fh_lines + crow))
     detail = detail * (1.0 - 0.5 * reg["eyes"]) + 0.5 * reg["eyes"] * (1.0 + 0.03 * micro)
     spec = spec * (1.0 - 0.5 * np.clip(pore, 0, 1))
-    spec = spec * (1.0 - reg["eyes"]) + 0.6 * reg["eyes"]
+    spec = spec * (1.0 - reg["eyes"]) + 0.15 * reg["eyes"]
     spec = np.clip(spec, 0.0, 1.0)
 
     return SkinMaps(melanin=np.ascontiguousarray(mel, dtype=f32),

@@ -1,0 +1,260 @@
+"""Spectral rendering of the virtual subject into the virtual cameras (one flash, global shutter).
+
+Per texel the skin model's reflectance (melanin, hemoglobin) is seen by each camera through its
+own spectral response under the LED light: the six-primary lookup surfaces
+(:class:`~studio.core.primaries.SixPrimaryModel`, built per stereo pair from the pair's two
+*perturbed* responses) give the white-balanced diffuse value ρ_c of every texel for both cameras
+of the pair. Per pixel the camera then sees (dichromatic model, thesis §3.3; Shafer 1985)
+
+    I_c = k_c · (w_d · detail · ρ_c(uv) + w_s)
+
+with ``w_d = Σ_l E_l`` the irradiance from the LED panels (Lambertian panels, inverse-square
+falloff, cosine at the skin) and ``w_s = ρ_s(uv) · Σ_l E_l,raw · (n·h_l)^p`` a Blinn–Phong
+specular lobe (exponent ``p`` = 40; neutral interface reflection, so it adds equally to every
+channel in the white-balanced convention). No cast shadows or subsurface transport are
+simulated (the diffuse reflectance of the skin model already integrates the subsurface light).
+
+The eyes (not skin) get a sclera/iris/pupil colour; the open mouth's interior (mouth triangles
+stretched open by the jaw) is darkened; the
+background is a dim grey backdrop lit by the background panel.
+
+Textures are prefiltered to each camera's footprint (Gaussian pyramid level nearest to the
+texel-to-pixel ratio) so small maps and small images alias neither way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numba
+import numpy as np
+
+from studio.core import library
+from studio.core.primaries import SixPrimaryModel
+from studio.synth.cameras import RigLayout, VirtualCamera
+from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, uv_grid, uv_to_mm
+from studio.synth.face_mesh import FaceMesh
+from studio.synth.raster import interpolate, rasterize
+from studio.synth.skin_maps import SkinMaps
+
+__all__ = ["SubjectRenderer", "FlashImage", "lut_lookup", "BACKDROP_LINEAR", "shade"]
+
+D_REF_MM = 800.0
+SPECULAR_EXPONENT = 40.0
+SPECULAR_SCALE = 3.0
+#: white-balanced linear value of the lit backdrop (dark grey cloth)
+BACKDROP_LINEAR = 0.05
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def _lut_bilinear(mu, hv, lut, out):
+    nm, nh, nc = lut.shape
+    n = mu.shape[0]
+    for i in range(n):
+        a = min(max(mu[i], 0.0), nm - 1.000001)
+        b = min(max(hv[i], 0.0), nh - 1.000001)
+        ia, ib = int(a), int(b)
+        fa, fb = a - ia, b - ib
+        for c in range(nc):
+            out[i, c] = ((1 - fa) * (1 - fb) * lut[ia, ib, c] + fa * (1 - fb) * lut[ia + 1, ib, c]
+                         + (1 - fa) * fb * lut[ia, ib + 1, c] + fa * fb * lut[ia + 1, ib + 1, c])
+
+
+def lut_lookup(model: SixPrimaryModel, melanin: np.ndarray, hemoglobin: np.ndarray,
+               lut: np.ndarray | None = None) -> np.ndarray:
+    """Bilinear lookup of six-primary surfaces: (..., C) diffuse values of (melanin, hemoglobin).
+
+    ``lut`` (Nm, Nh, C) defaults to ``model.lut``; stacked surfaces of several models sharing
+    the same axes may be passed to look them up in one pass.
+    """
+    lut = model.lut if lut is None else lut
+    nm, nh = lut.shape[:2]
+    mu = model.u_from_melanin(melanin).ravel() * (nm - 1)
+    hv = model.v_from_hemoglobin(hemoglobin).ravel() * (nh - 1)
+    out = np.empty((mu.size, lut.shape[2]), dtype=np.float32)
+    _lut_bilinear(mu.astype(np.float64), hv.astype(np.float64), np.ascontiguousarray(lut, dtype=np.float32), out)
+    return out.reshape(np.shape(melanin) + (lut.shape[2],))
+
+
+@dataclass
+class FlashImage:
+    """One camera's global-shutter image of one flash."""
+
+    linear: np.ndarray     # (H, W, 3) float32 camera-linear value (gains applied, no noise)
+    depth: np.ndarray      # (H, W) float32 mm along the optical axis; 0 where not the subject
+    aux: dict[str, np.ndarray] | None = None  # wd, ws, u, v (H, W) float32 when asked for
+
+
+def shade(points: np.ndarray, normals: np.ndarray, view_dirs: np.ndarray, lights) -> tuple[np.ndarray, np.ndarray]:
+    """Diffuse irradiance w_d (M,) and the specular lobe sum (M,) (before ρ_s) at world points.
+
+    ``view_dirs`` (M, 3) unit vectors from the point to the camera.
+    """
+    wd = np.zeros(points.shape[0], dtype=np.float32)
+    lobe = np.zeros(points.shape[0], dtype=np.float32)
+    for light in lights:
+        to_l = light.position[None, :].astype(np.float32) - points
+        d = np.linalg.norm(to_l, axis=1)
+        ldir = to_l / d[:, None]
+        cos_emit = np.clip(-(ldir @ light.normal.astype(np.float32)), 0.0, 1.0)
+        e_raw = light.intensity * (D_REF_MM / d) ** 2 * cos_emit
+        ndl = np.einsum("ij,ij->i", normals, ldir)
+        wd += (e_raw * np.clip(ndl, 0.0, None)).astype(np.float32)
+        h = ldir + view_dirs
+        h /= np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-9)
+        ndh = np.clip(np.einsum("ij,ij->i", normals, h), 0.0, 1.0)
+        lobe += (e_raw * (ndl > 0) * ndh ** SPECULAR_EXPONENT).astype(np.float32)
+    return wd, lobe * np.float32(SPECULAR_SCALE)
+
+
+class SubjectRenderer:
+    """Renders the virtual subject for every camera of a rig (see the module docstring)."""
+
+    def __init__(self, rig: RigLayout, maps: SkinMaps, mesh: FaceMesh, layout: FaceLayout | None = None):
+        self.rig = rig
+        self.maps = maps
+        self.mesh = mesh
+        self.layout = layout or DEFAULT_LAYOUT
+        light = library.illuminant(rig.illuminant)
+        self.pair_models: dict[int, SixPrimaryModel] = {}
+        for k in sorted({c.pair for c in rig.cameras}):
+            left, right = rig.pair(k)
+            self.pair_models[k] = SixPrimaryModel(left.response, right.response, light,
+                                                  name=f"virtual pair {k}")
+        first = next(iter(self.pair_models.values()))
+        self._axes_model = first
+        #: (Nm, Nh, 6·pairs) stacked lookup surfaces, channel 6(k−1)+c for pair k
+        self.stacked_lut = np.concatenate([m.lut for _, m in sorted(self.pair_models.items())], axis=2).astype(np.float32)
+        self._eye_colour, self._eye_weight = self._eyes()
+        size = maps.size
+        self.size = size
+        self._spec_pyramid = [maps.specular.astype(np.float32)]
+        f = mesh.faces
+        self._neutral_area = self._areas(mesh.vertices, f)
+        fx, fy = uv_to_mm(mesh.uv[f, 0].mean(axis=1), mesh.uv[f, 1].mean(axis=1))
+        #: triangles that may open into the mouth's interior (around the mouth line)
+        self._mouth_faces = ((np.abs(fy - self.layout.mouth_y) < 4.0)
+                             & (np.abs(fx) < self.layout.mouth_rx + 2.0))
+
+    @staticmethod
+    def _areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        v = vertices.astype(np.float64)
+        return 0.5 * np.linalg.norm(np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]]), axis=1)
+
+    def cavity(self, vertices: np.ndarray) -> np.ndarray:
+        """Per-triangle darkening (F,) in [0, 1]: mouth triangles stretched open show the interior."""
+        stretch = self._areas(vertices, self.mesh.faces) / np.maximum(self._neutral_area, 1e-9)
+        return (np.clip((stretch - 1.8) / 1.5, 0.0, 1.0) * self._mouth_faces).astype(np.float32)
+
+    # -- textures ----------------------------------------------------------------------------
+    def _eyes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-texel eye colour (size, size, 6·pairs) and its weight (size, size)."""
+        size = self.maps.size
+        u, v = uv_grid(size)
+        x, y = uv_to_mm(u, v)
+        L = self.layout
+        r = np.hypot(np.abs(x) - L.eye_x, y - L.eye_y)
+        iris = np.clip((5.8 - r) / 0.5 + 0.5, 0, 1)
+        pupil = np.clip((2.2 - r) / 0.4 + 0.5, 0, 1)
+        n_ch = self.stacked_lut.shape[2]
+        sclera = np.full(n_ch, 0.32, np.float32)
+        iris_col = lut_lookup(self._axes_model, np.array([0.22]), np.array([0.004]), self.stacked_lut)[0] * 1.4
+        col = (sclera[None, None, :] * (1 - iris)[..., None] + iris_col[None, None, :] * iris[..., None])
+        col = col * (1 - 0.95 * pupil)[..., None]
+        return col.astype(np.float32), self.maps.regions["eyes"].astype(np.float32)
+
+    def colour_texture(self, hemoglobin: np.ndarray) -> np.ndarray:
+        """White-balanced diffuse albedo (size, size, 6·pairs) for a hemoglobin map (detail applied)."""
+        m = self.maps
+        col = lut_lookup(self._axes_model, m.melanin, hemoglobin, self.stacked_lut)
+        col *= (m.detail * (1.0 - 0.85 * m.regions["nostrils"]))[..., None]
+        w = self._eye_weight[..., None]
+        return (col * (1 - w) + self._eye_colour * w).astype(np.float32)
+
+    def texture_level(self, cam: VirtualCamera) -> int:
+        """Pyramid level whose texel best matches the camera's pixel footprint on the face."""
+        dist = float(np.linalg.norm(cam.centre - np.array([0.0, -30.0, 90.0])))
+        mm_per_px = dist / cam.K[1, 1]
+        ratio = mm_per_px / (UV_SPAN_MM / self.size)
+        return int(max(0, np.floor(np.log2(max(ratio, 1e-6)) + 0.25)))
+
+    @staticmethod
+    def pyramid(tex: np.ndarray, levels: int) -> list[np.ndarray]:
+        out = [tex]
+        for _ in range(levels):
+            t = out[-1]
+            if t.ndim == 3 and t.shape[2] > 4:
+                parts = [cv2.pyrDown(np.ascontiguousarray(t[..., i:i + 3])) for i in range(0, t.shape[2], 3)]
+                out.append(np.concatenate([p if p.ndim == 3 else p[..., None] for p in parts], axis=2))
+            else:
+                out.append(cv2.pyrDown(t))
+        return out
+
+    @staticmethod
+    def _sample(tex: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """Bilinear samples (M, C) of a texture (S, S, C) at UVs (M, 2) (layout convention)."""
+        s = tex.shape[0]
+        m = uv.shape[0]
+        cols = 1024
+        rows = max(1, -(-m // cols))
+        mx = np.full(rows * cols, -1.0, np.float32)
+        my = np.full(rows * cols, -1.0, np.float32)
+        mx[:m] = uv[:, 0] * s - 0.5
+        my[:m] = (1.0 - uv[:, 1]) * s - 0.5
+        out = cv2.remap(tex, mx.reshape(rows, cols), my.reshape(rows, cols), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        out = out.reshape(rows * cols, -1)
+        return out[:m]
+
+    # -- one camera --------------------------------------------------------------------------
+    def render(self, cam: VirtualCamera, vertices: np.ndarray, normals: np.ndarray,
+               colour_pyramid: list[np.ndarray], cavity: np.ndarray | None = None,
+               want_aux: bool = False) -> FlashImage:
+        """Render one camera's global-shutter image of the subject at one instant.
+
+        ``colour_pyramid`` is :meth:`pyramid` of :meth:`colour_texture`; ``vertices``/``normals``
+        (N, 3) world mm of the mesh at that instant; ``cavity`` (F,) from :meth:`cavity`.
+        """
+        H, W = cam.height, cam.width
+        px, z = cam.project(vertices)
+        tri, b0, b1, zbuf = rasterize(px, z, self.mesh.faces, W, H)
+        mask = tri >= 0
+        uv = interpolate(self.mesh.uv, self.mesh.faces, tri, b0, b1, mask)
+        pos = interpolate(vertices, self.mesh.faces, tri, b0, b1, mask)
+        nrm = interpolate(normals, self.mesh.faces, tri, b0, b1, mask)
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9)
+        view = cam.centre[None, :].astype(np.float32) - pos
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        wd, lobe = shade(pos, nrm, view, self.rig.lights)
+        level = min(self.texture_level(cam), len(colour_pyramid) - 1)
+        ch = 6 * (cam.pair - 1) + (0 if cam.side == "left" else 3)
+        tex = colour_pyramid[level]
+        rho = self._sample(np.ascontiguousarray(tex[..., ch:ch + 3]), uv)
+        while len(self._spec_pyramid) <= level:
+            self._spec_pyramid.append(cv2.pyrDown(self._spec_pyramid[-1]))
+        rho_s = self._sample(self._spec_pyramid[level], uv)[:, 0]
+        ws = rho_s * lobe
+        if cavity is not None and cavity.any():
+            dark = cavity[tri[mask]]
+            rho = rho * (1.0 - 0.92 * dark)[:, None]
+            ws = ws * (1.0 - dark)
+        img = np.empty((H, W, 3), np.float32)
+        img[...] = BACKDROP_LINEAR * self._backdrop_falloff(H, W)[..., None]
+        img[mask] = wd[:, None] * rho + ws[:, None]
+        img *= cam.gains.astype(np.float32)[None, None, :]
+        depth = np.where(mask, zbuf, 0.0).astype(np.float32)
+        aux = None
+        if want_aux:
+            aux = {}
+            for name, vals in (("wd", wd), ("ws", ws), ("u", uv[:, 0]), ("v", uv[:, 1])):
+                a = np.zeros((H, W), np.float32)
+                a[mask] = vals
+                aux[name] = a
+        return FlashImage(img, depth, aux)
+
+    @staticmethod
+    def _backdrop_falloff(h: int, w: int) -> np.ndarray:
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        r2 = ((xx - w / 2) / w) ** 2 + ((yy - h / 2) / h) ** 2
+        return (1.0 - 0.6 * r2).astype(np.float32)

@@ -25,7 +25,7 @@ Schema (``schema_version`` 1)::
                 "videos": {camera id: {"path", "frames"}}}],
      "calibration": {
          "charts": [{"chart", "videos": {camera id: {"path", "frames"}}}],
-         "multispectral": [{"chart", "camera", "bit_depth",
+         "multispectral": [{"chart", "camera", "bit_depth", "calibration": path | null,
                             "images": [{"band_nm", "exposure_ms", "path"}]}],
          "boards": [{"pair", "board": {...}, "videos": {camera id: {"path", "frames"}}}]},
      "artifacts": [{"name", "kind", "path", "step", "created", "params": {...}}]}
@@ -127,6 +127,7 @@ class MultispectralCapture:
     camera: str
     bit_depth: int
     images: list[MultispectralImage]
+    calibration: str | None = None   # the device's factory calibration (per-band sensitivity)
 
 
 @dataclass
@@ -205,6 +206,8 @@ class Manifest:
         for i, ms in enumerate(self.calibration.multispectral):
             out += [(f"calibration.multispectral[{i}].images[{j}].path", im.path)
                     for j, im in enumerate(ms.images)]
+            if ms.calibration is not None:
+                out.append((f"calibration.multispectral[{i}].calibration", ms.calibration))
         for i, b in enumerate(self.calibration.boards):
             out += [(f"calibration.boards[{i}].videos.{c}.path", v.path) for c, v in b.videos.items()]
         out += [(f"artifacts[{i}].path", a.path) for i, a in enumerate(self.artifacts)]
@@ -375,7 +378,7 @@ def _parse(data: Any) -> tuple[Manifest | None, list[str]]:
         cal.charts.append(ChartCapture(P.get(w, ch, "chart", str, default=""), videos))
     for i, ms in enumerate(P.get("calibration", cal_d, "multispectral", list, optional=True, default=[]) or []):
         w = f"calibration.multispectral[{i}]"
-        P.unknown(w, ms, {"chart", "camera", "bit_depth", "images"})
+        P.unknown(w, ms, {"chart", "camera", "bit_depth", "images", "calibration"})
         images = []
         for j, im in enumerate(P.get(w, ms, "images", list, default=[]) or []):
             wj = f"{w}.images[{j}]"
@@ -388,9 +391,10 @@ def _parse(data: Any) -> tuple[Manifest | None, list[str]]:
         depth = P.get(w, ms, "bit_depth", int, default=16)
         if depth is not None and not 8 <= depth <= 16:
             P.bad(f"{w}.bit_depth", f"must be 8..16, got {depth}")
+        calib = P.path(w, ms, "calibration") if ms.get("calibration") is not None else None
         cal.multispectral.append(MultispectralCapture(P.get(w, ms, "chart", str, default=""),
                                                       P.get(w, ms, "camera", str, default=""),
-                                                      depth or 16, images))
+                                                      depth or 16, images, calib))
     pairs = {c.pair for c in cameras}
     for i, b in enumerate(P.get("calibration", cal_d, "boards", list, optional=True, default=[]) or []):
         w = f"calibration.boards[{i}]"

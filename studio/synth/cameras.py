@@ -148,6 +148,20 @@ class VirtualCamera:
         """Delay (s) between consecutive rows' exposure starts (rolling shutter)."""
         return self.readout / max(self.height - 1, 1)
 
+    def scaled(self, factor: int) -> "VirtualCamera":
+        """The same camera sampled ``factor``× finer (for supersampling): pixel (i, j) of this
+        camera covers the ``factor``² sub-pixels (factor·i + a, factor·j + b) of the result."""
+        if factor == 1:
+            return self
+        import dataclasses
+
+        K = self.K.copy()
+        K[0, 0] *= factor
+        K[1, 1] *= factor
+        K[0, 2] = (K[0, 2] + 0.5) * factor - 0.5
+        K[1, 2] = (K[1, 2] + 0.5) * factor - 0.5
+        return dataclasses.replace(self, K=K, width=self.width * factor, height=self.height * factor)
+
     def to_camera(self, points: np.ndarray) -> np.ndarray:
         return np.asarray(points, dtype=np.float64) @ self.R.T + self.t
 

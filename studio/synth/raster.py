@@ -93,18 +93,28 @@ def rasterize(pixels: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: i
     return tri, b0, b1, zbuf
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _interp(attr, faces, tri, w0, w1, out):
+    for i in numba.prange(tri.shape[0]):
+        f = tri[i]
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        u, v = w0[i], w1[i]
+        w = 1.0 - u - v
+        for k in range(attr.shape[1]):
+            out[i, k] = u * attr[a, k] + v * attr[b, k] + w * attr[c, k]
+
+
 def interpolate(attr: np.ndarray, faces: np.ndarray, tri: np.ndarray, b0: np.ndarray,
                 b1: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """Per-pixel values (M, C) of a per-vertex attribute (N, C) at the covered pixels.
+    """Per-pixel values (M, C) float32 of a per-vertex attribute (N, C) at the covered pixels.
 
     ``mask`` (H, W) bool selects the pixels (default: every pixel with a triangle); the result
     follows ``mask``'s row-major order.
     """
     m = tri >= 0 if mask is None else mask
-    t = tri[m]
-    w0 = b0[m][:, None]
-    w1 = b1[m][:, None]
-    f = faces[t]
-    a = np.asarray(attr)
+    a = np.asarray(attr, dtype=np.float32)
     a = a[:, None] if a.ndim == 1 else a
-    return (w0 * a[f[:, 0]] + w1 * a[f[:, 1]] + (1.0 - w0 - w1) * a[f[:, 2]]).astype(np.float32)
+    t = tri[m]
+    out = np.empty((t.size, a.shape[1]), np.float32)
+    _interp(np.ascontiguousarray(a), np.ascontiguousarray(faces, dtype=np.int32), t, b0[m], b1[m], out)
+    return out

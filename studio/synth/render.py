@@ -25,6 +25,7 @@ texel-to-pixel ratio) so small maps and small images alias neither way.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numba
@@ -38,7 +39,8 @@ from studio.synth.face_mesh import FaceMesh
 from studio.synth.raster import interpolate, rasterize
 from studio.synth.skin_maps import SkinMaps
 
-__all__ = ["SubjectRenderer", "FlashImage", "lut_lookup", "BACKDROP_LINEAR", "shade"]
+__all__ = ["SubjectRenderer", "FlashImage", "lut_lookup", "BACKDROP_LINEAR", "shade", "sample_texture",
+           "backdrop", "downsample", "downsample_depth", "finish_flash"]
 
 D_REF_MM = 800.0
 SPECULAR_EXPONENT = 40.0
@@ -77,6 +79,71 @@ def lut_lookup(model: SixPrimaryModel, melanin: np.ndarray, hemoglobin: np.ndarr
     return out.reshape(np.shape(melanin) + (lut.shape[2],))
 
 
+def sample_texture(tex: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear samples (M, C) of a texture (h, w[, C]) at UVs (M, 2).
+
+    UV convention of :mod:`studio.synth.face_layout`: u left→right, v bottom→top, texel
+    (i, j) centred at u = (j + ½)/w, v = 1 − (i + ½)/h.
+    """
+    h, w = tex.shape[:2]
+    m = uv.shape[0]
+    cols = 1024
+    rows = max(1, -(-m // cols))
+    mx = np.full(rows * cols, -1.0, np.float32)
+    my = np.full(rows * cols, -1.0, np.float32)
+    mx[:m] = uv[:, 0] * w - 0.5
+    my[:m] = (1.0 - uv[:, 1]) * h - 0.5
+    out = cv2.remap(np.ascontiguousarray(tex), mx.reshape(rows, cols), my.reshape(rows, cols),
+                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(rows * cols, -1)[:m]
+
+
+@lru_cache(maxsize=8)
+def _backdrop(h: int, w: int) -> np.ndarray:
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    r2 = ((xx - w / 2) / w) ** 2 + ((yy - h / 2) / h) ** 2
+    out = (BACKDROP_LINEAR * (1.0 - 0.6 * r2)).astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
+def backdrop(h: int, w: int) -> np.ndarray:
+    """(h, w) white-balanced linear value of the lit backdrop (slightly darker at the edges);
+    a shared read-only array."""
+    return _backdrop(int(h), int(w))
+
+
+def downsample(img: np.ndarray, factor: int) -> np.ndarray:
+    """Box-filter (pixel integration) of a supersampled image: mean of factor × factor blocks."""
+    if factor == 1:
+        return img
+    h, w = img.shape[0] // factor, img.shape[1] // factor
+    if img.ndim == 2 or img.shape[2] <= 4:  # INTER_AREA at an integer factor is the block mean
+        return cv2.resize(np.ascontiguousarray(img, dtype=np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    return img.reshape(h, factor, w, factor, *img.shape[2:]).mean(axis=(1, 3)).astype(np.float32)
+
+
+def downsample_depth(depth: np.ndarray, factor: int) -> np.ndarray:
+    """Depth of each pixel's area: the mean of its valid sub-samples where at least ¾ of them see
+    a surface, else 0 (a silhouette pixel mixing subject and background has no single depth)."""
+    if factor == 1:
+        return depth
+    h, w = depth.shape[0] // factor, depth.shape[1] // factor
+    blocks = depth.reshape(h, factor, w, factor)
+    valid = (blocks > 0).sum(axis=(1, 3))
+    mean = np.where(valid > 0, blocks.sum(axis=(1, 3)) / np.maximum(valid, 1), 0.0)
+    return np.where(valid * 4 >= 3 * factor * factor, mean, 0.0).astype(np.float32)
+
+
+def finish_flash(image: "FlashImage", factor: int, blur_sigma: float) -> "FlashImage":
+    """Integrate sub-pixels, then the lens/OLPF blur (Gaussian, σ in output pixels)."""
+    lin = downsample(image.linear, factor)
+    if blur_sigma > 0:
+        lin = cv2.GaussianBlur(lin, (0, 0), blur_sigma, borderType=cv2.BORDER_REFLECT)
+    aux = None if image.aux is None else {k: downsample(v, factor) for k, v in image.aux.items()}
+    return FlashImage(lin, downsample_depth(image.depth, factor), aux)
+
+
 @dataclass
 class FlashImage:
     """One camera's global-shutter image of one flash."""
@@ -86,30 +153,61 @@ class FlashImage:
     aux: dict[str, np.ndarray] | None = None  # wd, ws, u, v (H, W) float32 when asked for
 
 
-def shade(points: np.ndarray, normals: np.ndarray, view_dirs: np.ndarray, lights) -> tuple[np.ndarray, np.ndarray]:
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _shade(pos, nrm, cam, lpos, lnrm, lint, d_ref, exponent, wd, lobe):
+    for i in numba.prange(pos.shape[0]):
+        px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
+        nx, ny, nz = nrm[i, 0], nrm[i, 1], nrm[i, 2]
+        vx, vy, vz = cam[0] - px, cam[1] - py, cam[2] - pz
+        vn = np.sqrt(vx * vx + vy * vy + vz * vz)
+        vx, vy, vz = vx / vn, vy / vn, vz / vn
+        acc_d = 0.0
+        acc_s = 0.0
+        for j in range(lpos.shape[0]):
+            lx, ly, lz = lpos[j, 0] - px, lpos[j, 1] - py, lpos[j, 2] - pz
+            d = np.sqrt(lx * lx + ly * ly + lz * lz)
+            lx, ly, lz = lx / d, ly / d, lz / d
+            cos_emit = -(lx * lnrm[j, 0] + ly * lnrm[j, 1] + lz * lnrm[j, 2])
+            if cos_emit <= 0.0:
+                continue
+            ndl = nx * lx + ny * ly + nz * lz
+            if ndl <= 0.0:
+                continue
+            e_raw = lint[j] * (d_ref / d) ** 2 * min(cos_emit, 1.0)
+            acc_d += e_raw * ndl
+            hx, hy, hz = lx + vx, ly + vy, lz + vz
+            hn = np.sqrt(hx * hx + hy * hy + hz * hz)
+            if hn > 1e-9:
+                ndh = (nx * hx + ny * hy + nz * hz) / hn
+                if ndh > 0.0:
+                    acc_s += e_raw * ndh ** exponent
+        wd[i] = acc_d
+        lobe[i] = acc_s
+
+
+def shade(points: np.ndarray, normals: np.ndarray, camera_centre: np.ndarray, lights) -> tuple[np.ndarray, np.ndarray]:
     """Diffuse irradiance w_d (M,) and the specular lobe sum (M,) (before ρ_s) at world points.
 
-    ``view_dirs`` (M, 3) unit vectors from the point to the camera.
+    ``points``, ``normals`` (M, 3) world mm / unit; ``camera_centre`` (3,) world mm. For each LED
+    panel: E = intensity·(d_ref/d)²·cos θ_emit; w_d = Σ E·(n·l), lobe = scale·Σ E·(n·h)^p.
     """
-    wd = np.zeros(points.shape[0], dtype=np.float32)
-    lobe = np.zeros(points.shape[0], dtype=np.float32)
-    for light in lights:
-        to_l = light.position[None, :].astype(np.float32) - points
-        d = np.linalg.norm(to_l, axis=1)
-        ldir = to_l / d[:, None]
-        cos_emit = np.clip(-(ldir @ light.normal.astype(np.float32)), 0.0, 1.0)
-        e_raw = light.intensity * (D_REF_MM / d) ** 2 * cos_emit
-        ndl = np.einsum("ij,ij->i", normals, ldir)
-        wd += (e_raw * np.clip(ndl, 0.0, None)).astype(np.float32)
-        h = ldir + view_dirs
-        h /= np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-9)
-        ndh = np.clip(np.einsum("ij,ij->i", normals, h), 0.0, 1.0)
-        lobe += (e_raw * (ndl > 0) * ndh ** SPECULAR_EXPONENT).astype(np.float32)
+    m = points.shape[0]
+    wd = np.empty(m, np.float32)
+    lobe = np.empty(m, np.float32)
+    lpos = np.array([l.position for l in lights], np.float64).reshape(-1, 3)
+    lnrm = np.array([l.normal for l in lights], np.float64).reshape(-1, 3)
+    lint = np.array([l.intensity for l in lights], np.float64)
+    _shade(np.ascontiguousarray(points, np.float32), np.ascontiguousarray(normals, np.float32),
+           np.asarray(camera_centre, np.float64), lpos, lnrm, lint, D_REF_MM, SPECULAR_EXPONENT, wd, lobe)
     return wd, lobe * np.float32(SPECULAR_SCALE)
 
 
 class SubjectRenderer:
-    """Renders the virtual subject for every camera of a rig (see the module docstring)."""
+    """Renders the virtual subject for every camera of a rig (see the module docstring).
+
+    :meth:`render` takes the camera as given; to integrate pixels, pass ``cam.scaled(s)`` and
+    :func:`finish_flash` the result.
+    """
 
     def __init__(self, rig: RigLayout, maps: SkinMaps, mesh: FaceMesh, layout: FaceLayout | None = None):
         self.rig = rig
@@ -173,6 +271,10 @@ class SubjectRenderer:
         return (col * (1 - w) + self._eye_colour * w).astype(np.float32)
 
     def texture_level(self, cam: VirtualCamera) -> int:
+        """Pyramid level matching ``cam``'s pixel footprint (pass the supersampled camera)."""
+        return self._level(cam)
+
+    def _level(self, cam: VirtualCamera) -> int:
         """Pyramid level whose texel best matches the camera's pixel footprint on the face."""
         dist = float(np.linalg.norm(cam.centre - np.array([0.0, -30.0, 90.0])))
         mm_per_px = dist / cam.K[1, 1]
@@ -191,22 +293,6 @@ class SubjectRenderer:
                 out.append(cv2.pyrDown(t))
         return out
 
-    @staticmethod
-    def _sample(tex: np.ndarray, uv: np.ndarray) -> np.ndarray:
-        """Bilinear samples (M, C) of a texture (S, S, C) at UVs (M, 2) (layout convention)."""
-        s = tex.shape[0]
-        m = uv.shape[0]
-        cols = 1024
-        rows = max(1, -(-m // cols))
-        mx = np.full(rows * cols, -1.0, np.float32)
-        my = np.full(rows * cols, -1.0, np.float32)
-        mx[:m] = uv[:, 0] * s - 0.5
-        my[:m] = (1.0 - uv[:, 1]) * s - 0.5
-        out = cv2.remap(tex, mx.reshape(rows, cols), my.reshape(rows, cols), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
-        out = out.reshape(rows * cols, -1)
-        return out[:m]
-
     # -- one camera --------------------------------------------------------------------------
     def render(self, cam: VirtualCamera, vertices: np.ndarray, normals: np.ndarray,
                colour_pyramid: list[np.ndarray], cavity: np.ndarray | None = None,
@@ -223,24 +309,22 @@ class SubjectRenderer:
         uv = interpolate(self.mesh.uv, self.mesh.faces, tri, b0, b1, mask)
         pos = interpolate(vertices, self.mesh.faces, tri, b0, b1, mask)
         nrm = interpolate(normals, self.mesh.faces, tri, b0, b1, mask)
-        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9)
-        view = cam.centre[None, :].astype(np.float32) - pos
-        view /= np.linalg.norm(view, axis=1, keepdims=True)
-        wd, lobe = shade(pos, nrm, view, self.rig.lights)
+        nrm /= np.maximum(np.sqrt(np.einsum("ij,ij->i", nrm, nrm))[:, None], 1e-9)
+        wd, lobe = shade(pos, nrm, cam.centre, self.rig.lights)
         level = min(self.texture_level(cam), len(colour_pyramid) - 1)
         ch = 6 * (cam.pair - 1) + (0 if cam.side == "left" else 3)
         tex = colour_pyramid[level]
-        rho = self._sample(np.ascontiguousarray(tex[..., ch:ch + 3]), uv)
+        rho = sample_texture(np.ascontiguousarray(tex[..., ch:ch + 3]), uv)
         while len(self._spec_pyramid) <= level:
             self._spec_pyramid.append(cv2.pyrDown(self._spec_pyramid[-1]))
-        rho_s = self._sample(self._spec_pyramid[level], uv)[:, 0]
+        rho_s = sample_texture(self._spec_pyramid[level], uv)[:, 0]
         ws = rho_s * lobe
         if cavity is not None and cavity.any():
             dark = cavity[tri[mask]]
             rho = rho * (1.0 - 0.92 * dark)[:, None]
             ws = ws * (1.0 - dark)
         img = np.empty((H, W, 3), np.float32)
-        img[...] = BACKDROP_LINEAR * self._backdrop_falloff(H, W)[..., None]
+        img[...] = backdrop(H, W)[..., None]
         img[mask] = wd[:, None] * rho + ws[:, None]
         img *= cam.gains.astype(np.float32)[None, None, :]
         depth = np.where(mask, zbuf, 0.0).astype(np.float32)
@@ -252,9 +336,3 @@ class SubjectRenderer:
                 a[mask] = vals
                 aux[name] = a
         return FlashImage(img, depth, aux)
-
-    @staticmethod
-    def _backdrop_falloff(h: int, w: int) -> np.ndarray:
-        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-        r2 = ((xx - w / 2) / w) ** 2 + ((yy - h / 2) / h) ** 2
-        return (1.0 - 0.6 * r2).astype(np.float32)

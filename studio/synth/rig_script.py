@@ -43,15 +43,17 @@ class TakeTiming:
     period_s: float | None          # realised flash period
     width_s: float | None
     phase_s: float | None
+    strobe_off: float | None = None  # STROBE OFF (rig time)
 
     def flash_times(self, until: float) -> list[float]:
         """Rising edges of every flash from STROBE ON up to ``until`` (rig time)."""
         if self.strobe_on is None:
             return []
         out, k = [], 0
+        end = until if self.strobe_off is None else min(until, self.strobe_off - self.width_s)
         while True:
             t = self.strobe_on + self.phase_s + k * self.period_s
-            if t > until:
+            if t > end:
                 return out
             out.append(t)
             k += 1
@@ -70,6 +72,7 @@ class VirtualHost:
         self._read = 0
         self._last_tx = 0.0
         self.url = url
+        self.last_events: list[P.Event] = []
 
     # -- wire --------------------------------------------------------------------------------
     def _drain(self) -> list[P.Reply | P.Event]:
@@ -101,9 +104,12 @@ class VirtualHost:
         self.fw.receive(line, now=self.now)
         self.now += FIRMWARE_S
         reply = None
+        self.last_events = []
         for msg in self._drain():
             if isinstance(msg, P.Reply) and msg.request_id == rid:
                 reply = msg
+            elif isinstance(msg, P.Event):
+                self.last_events.append(msg)
         if reply is None or not reply.ok:
             raise RuntimeError(f"virtual rig refused {line!r}: {reply.raw if reply else 'no reply'}")
         return reply
@@ -139,8 +145,12 @@ class VirtualHost:
     def _trig_time(self, reply: P.Reply) -> float:
         return (int(reply.fields["t"]) - self.fw.us(0.0)) / 1e6
 
-    def record(self, name: str, expression: str, duration: float, strobe: bool) -> TakeTiming:
-        """One recording: (strobe on,) record all, ``duration`` s, record stop (, strobe off)."""
+    def record(self, name: str, expression: str, duration: float, strobe: bool, tail: float = 0.45) -> TakeTiming:
+        """One recording: (strobe on,) record all, ``duration`` s, record stop (, strobe off).
+
+        The strobe keeps flashing ``tail`` s after REC STOP: camcorders stop recording a
+        latency after their trigger (the operator waits before stopping the lights).
+        """
         strobe_reply = None
         strobe_on = None
         if strobe:
@@ -153,13 +163,19 @@ class VirtualHost:
                        strobe=dict(strobe_reply.fields) if strobe_reply else {}, record=dict(rec.fields))
         self.wait_until(start + duration)
         rec_stop = self.call(P.rec_stop("all"))
+        if strobe:
+            self.wait_until(self.now + tail)
         stop_reply = self.call(P.strobe_stop()) if strobe else None
+        strobe_off = None
+        for ev in self.last_events if stop_reply is not None else []:
+            if ev.name == "STROBE OFF":
+                strobe_off = (int(ev.fields["t"]) - self.fw.us(0.0)) / 1e6
         self.log.write("take", action="stop", name=name, expression=expression,
                        strobe=dict(stop_reply.fields) if stop_reply else {}, record=dict(rec_stop.fields))
         s = self.fw.strobe
         return TakeTiming(name, expression, start, self.now, trigger, self._trig_time(rec_stop), strobe_on,
                           s.period_ns / 1e9 if strobe else None, s.width_ns / 1e9 if strobe else None,
-                          s.phase_ns / 1e9 if strobe else None)
+                          s.phase_ns / 1e9 if strobe else None, strobe_off)
 
     def note(self, message: str) -> None:
         self.log.write("note", message=message)

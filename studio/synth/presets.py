@@ -1,0 +1,58 @@
+"""Presets of the virtual shoot: resolution, length and fidelity.
+
+``tiny`` is for tests (8 cameras at 320×240, ~12 frames per take, neutral + anger); ``demo`` is
+the newcomer's first session (960×540, ~2 s of every expression); ``hd`` is full camcorder
+resolution (1920×1080), streamed frame by frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+__all__ = ["Preset", "PRESETS", "preset", "ALL_EXPRESSIONS"]
+
+ALL_EXPRESSIONS = ("neutral", "joy", "sadness", "surprise", "fear", "anger", "disgust")
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    width: int
+    height: int
+    frames: int                       # frames per take (per camera, about)
+    expressions: tuple[str, ...]      # takes, in shooting order
+    texture_size: int                 # UV maps (texels per side)
+    mesh_resolution: int              # grid vertices per side (2·(n−1)² triangles)
+    supersample: int                  # sub-pixels per pixel side (pixel integration)
+    chart_frames: int                 # frames of each colour-chart recording
+    board_frames: int                 # frames of each pair's board sweep
+    multispectral_size: tuple[int, int]
+    crf: int = 18                     # H.264 quality
+    blur_sigma: float = 0.5           # lens + optical low-pass blur, pixels
+
+    def with_overrides(self, frames: int | None = None, expressions: tuple[str, ...] | None = None) -> "Preset":
+        p = self
+        if frames is not None:
+            if frames < 1:
+                raise ValueError(f"frames must be ≥ 1, got {frames}")
+            p = replace(p, frames=int(frames))
+        if expressions is not None:
+            p = replace(p, expressions=tuple(expressions))
+        return p
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PRESETS = {
+    "tiny": Preset("tiny", 320, 240, 12, ("neutral", "anger"), 512, 161, 2, 4, 24, (160, 120)),
+    "demo": Preset("demo", 960, 540, 60, ALL_EXPRESSIONS, 1024, 161, 2, 8, 60, (320, 240)),
+    "hd": Preset("hd", 1920, 1080, 60, ALL_EXPRESSIONS, 2048, 257, 2, 8, 90, (640, 480)),
+}
+
+
+def preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise KeyError(f"unknown preset {name!r}; presets: {', '.join(PRESETS)}") from None

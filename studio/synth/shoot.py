@@ -1,0 +1,106 @@
+"""Filming one recording: flashes rendered in time order, composed into every camera's frames
+through its rolling shutter, recorded by its sensor and encoded — streaming, frame by frame.
+
+Memory stays constant whatever the take length: per camera only the frames a flash can still
+reach (two or three) are held; frames are encoded as soon as no later flash can touch them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from studio.session.video import VideoWriter
+from studio.synth.cameras import VirtualCamera
+from studio.synth.rig_script import TakeTiming
+from studio.synth.render import FlashImage
+from studio.synth.sensor import Sensor
+from studio.synth.strobe import FrameComposer, ShutterTimeline
+
+__all__ = ["camera_timeline", "film", "Filmed", "NOMINAL_RATE"]
+
+#: the rate camcorders write in their files (their real clock differs by a few ppm)
+NOMINAL_RATE = 29.97
+
+
+def camera_timeline(cam: VirtualCamera, timing: TakeTiming, rng: np.random.Generator,
+                    max_frames: int | None = None) -> ShutterTimeline:
+    """When ``cam`` records during ``timing``: trigger + latency to stop trigger + latency."""
+    start = timing.trigger + cam.latency
+    stop = timing.stop_trigger + cam.latency + rng.normal(0.0, 0.004)
+    frames = int(np.floor((stop - start) / cam.frame_period))
+    if max_frames is not None:
+        frames = min(frames, max_frames)
+    if frames < 1:
+        raise ValueError(f"recording {timing.name!r} is too short for camera {cam.id}")
+    return ShutterTimeline(start, cam.frame_period, frames, cam.height, cam.readout, cam.frame_period)
+
+
+@dataclass
+class Filmed:
+    """What filming a recording produced, per camera: its timeline and frame count."""
+
+    timelines: dict[str, ShutterTimeline]
+    flash_times: list[float]
+    aux_flash: int | None = None
+
+    def frames(self, cam_id: str) -> int:
+        return self.timelines[cam_id].frames
+
+
+def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[str, Path], seed: int,
+         *, crf: int = 18, max_frames: int | None = None, scene_t0: float | None = None,
+         on_flash: Callable[[int, float, dict[str, FlashImage], int | None], None] | None = None,
+         aux_middle: bool = False,
+         progress: Callable[[float, str], None] | None = None) -> Filmed:
+    """Film ``scene`` with ``cameras`` over the recording ``timing``; write one video per camera.
+
+    ``scene.render(cam, t)`` is called with scene time ``t = flash time − scene_t0`` (default:
+    the record trigger). ``on_flash(index, flash_time, images, aux_index)`` sees every flash's
+    images (for the ground truth); with ``aux_middle`` the middle flash is rendered with auxiliary maps
+    (its index is returned as ``aux_flash``).
+    ``progress(fraction, message)`` is called per flash (it may raise to cancel).
+    """
+    if timing.strobe_on is None:
+        raise ValueError(f"recording {timing.name!r} has no strobe: the virtual rig films under strobe only")
+    t0 = timing.trigger if scene_t0 is None else scene_t0
+    timelines, composers, sensors = {}, {}, {}
+    for cam in cameras:
+        rng = np.random.default_rng([int(seed), cam.number, 101])
+        timelines[cam.id] = camera_timeline(cam, timing, rng, max_frames)
+        composers[cam.id] = FrameComposer(timelines[cam.id], timing.width_s)
+        sensors[cam.id] = Sensor(cam, rng)
+    first = min(tl.start for tl in timelines.values()) - max(c.frame_period for c in cameras) - timing.width_s
+    until = max(composers[c.id].needs_flashes_until() for c in cameras)
+    flashes = [t for t in timing.flash_times(until) if t >= first]
+    aux_flash = len(flashes) // 2 if aux_middle else None
+    writers = {c.id: VideoWriter(videos[c.id], c.width, c.height, NOMINAL_RATE, crf=crf)
+               for c in cameras}
+    try:
+        for i, tf in enumerate(flashes):
+            if progress is not None:
+                progress(i / max(len(flashes), 1), f"{timing.name}: flash {i + 1}/{len(flashes)}")
+            scene.prepare(tf - t0)
+            images = {}
+            for cam in cameras:
+                img = scene.render(cam, tf - t0, want_aux=i == aux_flash)
+                images[cam.id] = img
+                for _, frame in composers[cam.id].add(tf, img.linear):
+                    writers[cam.id].write(sensors[cam.id].record(frame))
+            if on_flash is not None:
+                on_flash(i, tf, images, aux_flash)
+        for cam in cameras:
+            for _, frame in composers[cam.id].finish():
+                writers[cam.id].write(sensors[cam.id].record(frame))
+        for w in writers.values():
+            w.close()
+    except BaseException:
+        for w in writers.values():
+            w.abort()
+        raise
+    if progress is not None:
+        progress(1.0, f"{timing.name}: done")
+    return Filmed(timelines, flashes, aux_flash)

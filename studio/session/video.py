@@ -21,7 +21,7 @@ import numpy as np
 from studio.session.atomic import atomic_path
 from studio.session.transfer import ToneCurve, tone_curve
 
-__all__ = ["VideoWriter", "VideoReader", "VideoError", "frame_rate_fraction"]
+__all__ = ["VideoWriter", "VideoReader", "VideoError", "frame_rate_fraction", "rgb_to_yuv420", "yuv420_to_rgb"]
 
 _BT709 = 1  # AVCOL_SPC_BT709 / AVCOL_PRI_BT709 / AVCOL_TRC_BT709
 _MPEG_RANGE = 1  # AVCOL_RANGE_MPEG (limited, 16-235)
@@ -29,6 +29,58 @@ _MPEG_RANGE = 1  # AVCOL_RANGE_MPEG (limited, 16-235)
 
 class VideoError(ValueError):
     """A video that cannot be written or read as asked (names the file and the problem)."""
+
+
+# BT.709 luma coefficients (ITU-R BT.709-6, Table 3 item 3.2) and limited-range quantisation
+# (8-bit: Y 16..235, Cb/Cr 16..240). The conversion is done here, in float with rounding,
+# rather than by swscale: its default fixed-point path with 4:2:0 chroma biases every channel
+# by −1…−2 codes (measured), i.e. several % in linear light, which would corrupt radiometry.
+_KR, _KB = 0.2126, 0.0722
+_KG = 1.0 - _KR - _KB
+
+
+def rgb_to_yuv420(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 full-range RGB → (H·3/2, W) uint8 planar YUV 4:2:0, BT.709 limited range.
+
+    Chroma is the mean of each 2 × 2 block (centre-sited).
+    """
+    e = rgb.astype(np.float32) * np.float32(1.0 / 255.0)
+    y = _KR * e[..., 0] + _KG * e[..., 1] + _KB * e[..., 2]
+    cb = (e[..., 2] - y) / (2.0 * (1.0 - _KB))
+    cr = (e[..., 0] - y) / (2.0 * (1.0 - _KR))
+    h, w = y.shape
+    cb = cb.reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
+    cr = cr.reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
+    out = np.empty((h * 3 // 2, w), np.uint8)
+    out[:h] = np.clip(np.rint(16.0 + 219.0 * y), 0, 255)
+    q = h // 4
+    out[h:h + q] = np.clip(np.rint(128.0 + 224.0 * cb), 0, 255).reshape(q, w)
+    out[h + q:] = np.clip(np.rint(128.0 + 224.0 * cr), 0, 255).reshape(q, w)
+    return out
+
+
+def yuv420_to_rgb(yuv: np.ndarray, full_range: bool = False) -> np.ndarray:
+    """Inverse of :func:`rgb_to_yuv420` ((H·3/2, W) uint8 → (H, W, 3) uint8); chroma upsampled
+    bilinearly (centre-sited)."""
+    import cv2
+
+    h = yuv.shape[0] * 2 // 3
+    w = yuv.shape[1]
+    q = h // 4
+    yp = yuv[:h].astype(np.float32)
+    cb = yuv[h:h + q].reshape(h // 2, w // 2).astype(np.float32)
+    cr = yuv[h + q:].reshape(h // 2, w // 2).astype(np.float32)
+    cb = cv2.resize(cb, (w, h), interpolation=cv2.INTER_LINEAR)
+    cr = cv2.resize(cr, (w, h), interpolation=cv2.INTER_LINEAR)
+    if full_range:
+        y, cb, cr = yp / 255.0, (cb - 128.0) / 255.0, (cr - 128.0) / 255.0
+    else:
+        y, cb, cr = (yp - 16.0) / 219.0, (cb - 128.0) / 224.0, (cr - 128.0) / 224.0
+    r = y + 2.0 * (1.0 - _KR) * cr
+    b = y + 2.0 * (1.0 - _KB) * cb
+    g = (y - _KR * r - _KB * b) / _KG
+    rgb = np.stack([r, g, b], axis=-1)
+    return np.clip(np.rint(rgb * 255.0), 0, 255).astype(np.uint8)
 
 
 def frame_rate_fraction(rate: float | fractions.Fraction) -> fractions.Fraction:
@@ -77,7 +129,6 @@ class VideoWriter:
             cc = s.codec_context
             cc.colorspace, cc.color_primaries, cc.color_trc, cc.color_range = _BT709, _BT709, _BT709, _MPEG_RANGE
             self._stream = s
-            self._reformatter = av.video.reformatter.VideoReformatter()
         except BaseException as exc:
             self._atomic.__exit__(type(exc), exc, exc.__traceback__)
             raise
@@ -90,10 +141,8 @@ class VideoWriter:
         if a.shape != (self.height, self.width, 3) or a.dtype != np.uint8:
             raise VideoError(f"{self.path}: frame must be ({self.height}, {self.width}, 3) uint8, "
                              f"got {a.shape} {a.dtype}")
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(a), format="rgb24")
-        frame = self._reformatter.reformat(frame, format="yuv420p", src_colorspace="ITU709",
-                                           dst_colorspace="ITU709", src_color_range="JPEG",
-                                           dst_color_range="MPEG")
+        frame = av.VideoFrame.from_ndarray(rgb_to_yuv420(a), format="yuv420p")
+        frame.colorspace, frame.color_range = _BT709, _MPEG_RANGE
         frame.pts = self.frames
         for packet in self._stream.encode(frame):
             self._container.mux(packet)
@@ -204,10 +253,17 @@ class VideoReader:
     # -- decoding ----------------------------------------------------------------------------
     def _convert(self, frame, mode: str) -> np.ndarray:
         space = _SPACES.get(int(frame.colorspace or 0), "ITU709")
-        src_range = "JPEG" if int(frame.color_range or 0) == 2 else "MPEG"
-        rgb = self._reformatter.reformat(frame, format="rgb24", src_colorspace=space,
-                                         dst_colorspace=space, src_color_range=src_range,
-                                         dst_color_range="JPEG").to_ndarray()
+        full = int(frame.color_range or 0) == 2 or frame.format.name == "yuvj420p"
+        if frame.format.name in ("yuv420p", "yuvj420p") and space == "ITU709":
+            rgb = yuv420_to_rgb(frame.to_ndarray(), full_range=full)
+        else:  # other layouts and matrices: swscale, with accurate rounding and full chroma
+            from av.video.reformatter import Interpolation
+
+            flags = (Interpolation.AREA | Interpolation.ACCURATE_RND | Interpolation.FULL_CHR_H_INT
+                     | Interpolation.FULL_CHR_H_INP)
+            rgb = self._reformatter.reformat(frame, format="rgb24", src_colorspace=space, dst_colorspace=space,
+                                             src_color_range="JPEG" if full else "MPEG",
+                                             dst_color_range="JPEG", interpolation=flags).to_ndarray()
         if mode == "gamma":
             return rgb
         if mode == "linear":

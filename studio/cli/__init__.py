@@ -14,7 +14,7 @@ import sys
 from studio import __version__
 
 # Order = order in ``studio --help``.
-_SUBCOMMANDS = ["gui", "rig"]
+_SUBCOMMANDS = ["gui", "rig", "synth", "demo"]
 
 
 class CliError(Exception):

@@ -161,7 +161,9 @@ class VirtualHost:
         start = self.now
         self.log.write("take", action="start", name=name, expression=expression,
                        strobe=dict(strobe_reply.fields) if strobe_reply else {}, record=dict(rec.fields))
-        self.wait_until(start + duration)
+        # a camera's record trigger is a pulse (100 ms by default): REC STOP must wait for its end
+        pulse_end = max(self.fw.pulse_end.values(), default=self.now)
+        self.wait_until(max(start + duration, pulse_end + 0.005))
         rec_stop = self.call(P.rec_stop("all"))
         if strobe:
             self.wait_until(self.now + tail)

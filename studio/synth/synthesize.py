@@ -128,6 +128,8 @@ def synthesize(ctx, out: str | Path, preset: str | Preset = "tiny", *, frames: i
     p = p.with_overrides(frames, tuple(expressions) if expressions else None)
     filt = filter_name or library.DEFAULT_FILTER
     library.load_filter(filt)  # fails early with the list of filters
+    if mesh is not None and not Path(mesh).is_file():
+        raise FileNotFoundError(f"mesh file not found: {mesh}")
     out = Path(out)
     final_session, final_truth = out / "session", out / "truth"
     if (final_session.exists() or final_truth.exists()) and not force:

@@ -1,0 +1,126 @@
+"""``studio demo``: the studio on built-in synthetic data — no hardware, no downloads.
+
+Makes (or reuses) a demo session with the virtual rig (``studio synth --preset demo``) in the
+demo folder, then opens the studio on it; ``--headless`` does the same without a window and
+prints where everything is. Later stages extend what the demo shows.
+
+The demo folder is ``$STUDIO_DEMO_DIR``, else ``$XDG_DATA_HOME/six-primary-studio/demo``
+(``~/.local/share/...``); ``--dir`` overrides both.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+from studio.cli import CliError
+
+
+def demo_dir(explicit: str | None = None) -> Path:
+    if explicit:
+        return Path(explicit).expanduser()
+    env = os.environ.get("STUDIO_DEMO_DIR")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
+    return Path(base) / "six-primary-studio" / "demo"
+
+
+def reusable(folder: Path, preset: str, seed: int, frames: int | None) -> tuple[bool, str]:
+    """Whether ``folder`` holds a complete, valid demo session made with these settings."""
+    from studio import __version__
+    from studio.session import Session, SessionError
+    from studio.synth.truth import GroundTruth
+
+    if not (folder / "session" / "session.json").exists():
+        return False, "no demo session yet"
+    try:
+        s = Session.open(folder / "session")
+        GroundTruth(folder / "truth")
+    except SessionError as exc:
+        more = f" and {len(exc.problems) - 1} more" if len(exc.problems) > 1 else ""
+        return False, f"the existing demo session is not usable ({exc.problems[0]}{more})"
+    except (FileNotFoundError, ValueError) as exc:
+        return False, f"the existing demo session is not usable ({str(exc).splitlines()[0]})"
+    src = s.manifest.source
+    want = {"preset": preset, "seed": seed, "generator": f"studio synth {__version__}"}
+    got = {k: src.get(k) for k in want}
+    if got != want:
+        return False, f"the existing demo session was made with {got}, not {want}"
+    if frames is not None and any(v.frames != frames for t in s.manifest.takes for v in t.videos.values()):
+        return False, f"the existing demo session does not have {frames} frames per take"
+    return True, "reusing the existing demo session"
+
+
+def run_demo(args) -> int:
+    from studio.cli.progress import run_with_progress
+    from studio.synth.synthesize import synthesize
+
+    folder = demo_dir(args.dir)
+    ok, why = (False, "--fresh given") if args.fresh else reusable(folder, args.preset, args.seed, args.frames)
+    print(f"studio demo: {why} ({folder})", file=sys.stderr)
+    made = None
+    if not ok:
+        try:
+            made = run_with_progress(synthesize, folder, args.preset, seed=args.seed, frames=args.frames,
+                                     force=True, desc=f"demo session ({args.preset})", quiet=args.quiet)
+        except (ValueError, OSError) as exc:
+            raise CliError(str(exc)) from None
+    session = folder / "session"
+    summary = _summary(folder, made)
+    if args.headless:
+        if args.json:
+            json.dump(summary, sys.stdout, indent=2)
+            sys.stdout.write("\n")
+        else:
+            print(f"demo session: {summary['session']}\nground truth: {summary['truth']}\n"
+                  f"takes: {', '.join(summary['takes'])} ({summary['cameras']} cameras, "
+                  f"{summary['resolution']})\nopen it with: studio demo (or load {session})")
+        return 0
+    from studio.cli.gui import open_gui
+
+    return open_gui(lambda window: open_in_window(window, session))
+
+
+def open_in_window(window, session: Path) -> None:
+    """Hook for the GUI: hand the session to the window (``open_session`` when the window has
+    it — later issues add it), else show its path in the status bar."""
+    window.demo_session = session
+    opener = getattr(window, "open_session", None)
+    if callable(opener):
+        opener(session)
+    else:
+        window.statusBar().showMessage(f"Demo session: {session}")
+    window.setWindowTitle(f"{window.windowTitle()} — demo")
+
+
+def _summary(folder: Path, made) -> dict:
+    from studio.session import Session
+
+    s = Session.open(folder / "session")
+    cams = s.manifest.rig.cameras
+    out = {"session": str(folder / "session"), "truth": str(folder / "truth"),
+           "takes": [t.name for t in s.manifest.takes], "cameras": len(cams),
+           "resolution": f"{cams[0].resolution[0]}×{cams[0].resolution[1]}",
+           "made_now": made is not None}
+    if made is not None:
+        out["seconds"] = round(made.seconds, 1)
+    return out
+
+
+def register(sub) -> None:
+    from studio.synth.presets import PRESETS
+
+    p = sub.add_parser("demo", help="open the studio on a built-in synthetic demo session",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--headless", action="store_true", help="no window: make/reuse the session and print where it is")
+    p.add_argument("--dir", help="demo folder (default $STUDIO_DEMO_DIR or ~/.local/share/six-primary-studio/demo)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="demo", help="virtual shoot preset (default demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, help="frames per take (default: the preset's)")
+    p.add_argument("--fresh", action="store_true", help="re-render the demo session even if one exists")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="with --headless: print the summary as JSON")
+    p.set_defaults(func=run_demo)

@@ -1,0 +1,69 @@
+"""``studio synth`` and ``studio demo`` from the command line (real renders, small settings)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from studio.cli import main
+from studio.cli.demo import demo_dir, open_in_window, reusable
+from studio.session import Session
+from studio.synth.synthesize import synthesize
+
+FAST = ["--frames", "2", "--expression", "neutral", "--no-calibration", "--quiet"]
+
+
+def test_synth_cli(tmp_path, capsys):
+    out = tmp_path / "shoot"
+    assert main(["synth", "--out", str(out), *FAST, "--seed", "5", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["takes"] == ["neutral"] and summary["seed"] == 5
+    s = Session.open(summary["session"])
+    assert s.verify_videos() == [] and s.manifest.take("neutral").videos["cam8"].frames == 2
+    # a second run refuses to replace it without --force, and says so
+    assert main(["synth", "--out", str(out), *FAST]) == 2
+    assert "--force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--expression", "angry"], "unknown expression 'angry'"),
+    (["--filter", "no-such-filter"], "unknown filter 'no-such-filter'"),
+    (["--mesh", "/no/such/head.obj"], "mesh file not found"),
+    (["--frames", "0"], "--frames must be ≥ 1"),
+])
+def test_synth_cli_errors(tmp_path, capsys, args, message):
+    out = tmp_path / "x"
+    assert main(["synth", "--out", str(out), "--quiet", *args]) == 2
+    assert message in capsys.readouterr().err
+    assert not (out / "session").exists() and not (out / ".synth-partial").exists()
+
+
+def test_demo_headless_reuses_a_valid_session(tmp_path, capsys, monkeypatch):
+    folder = tmp_path / "demo"
+    synthesize(None, folder, "tiny", frames=2, expressions=["neutral"], calibration=False)
+    monkeypatch.setenv("STUDIO_DEMO_DIR", str(folder))
+    assert demo_dir() == folder
+    ok, why = reusable(folder, "tiny", 0, 2)
+    assert ok, why
+    assert main(["demo", "--headless", "--preset", "tiny", "--frames", "2", "--json", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["made_now"] is False and summary["session"] == str(folder / "session")
+    assert "reusing" in captured.err
+    # other settings, or a damaged session, are not reused
+    assert not reusable(folder, "demo", 0, None)[0]
+    assert not reusable(folder, "tiny", 1, None)[0]
+    (folder / "session" / "takes" / "neutral" / "cam3.mp4").unlink()
+    ok, why = reusable(folder, "tiny", 0, 2)
+    assert not ok and "not usable" in why and "cam3" in why
+
+
+@pytest.mark.gui
+def test_demo_opens_the_window_on_the_session(main_window, tmp_path):
+    session = tmp_path / "demo" / "session"
+    open_in_window(main_window, session)
+    assert main_window.demo_session == session
+    if not hasattr(main_window, "open_session"):
+        assert str(session) in main_window.statusBar().currentMessage()
+    assert main_window.windowTitle().endswith("demo")

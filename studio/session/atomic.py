@@ -18,11 +18,13 @@ __all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "write_json
 
 
 @contextmanager
-def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]:
+def atomic_path(target: str | Path, suffix: str | None = None, durable: bool = True) -> Iterator[Path]:
     """A temporary path in ``target``'s folder; renamed onto ``target`` if the block succeeds.
 
     For writers that insist on a file name (video muxers, image libraries). ``suffix`` (default:
     the target's) keeps the extension so libraries that pick the format from it still do.
+    ``durable`` flushes the file to disk before the rename (skip it for many small files inside
+    a folder that is itself made visible atomically later).
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -33,8 +35,9 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
     os.chmod(tmp_path, 0o644)  # mkstemp makes it private; sessions are shared folders
     try:
         yield tmp_path
-        with open(tmp_path, "rb+") as fh:
-            os.fsync(fh.fileno())
+        if durable:
+            with open(tmp_path, "rb+") as fh:
+                os.fsync(fh.fileno())
         os.replace(tmp_path, target)
     except BaseException:
         try:

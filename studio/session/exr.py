@@ -18,11 +18,12 @@ _COMPRESSIONS = ("zip", "pxr24", "piz", "none")
 
 
 def write_exr(path: str | Path, channels: dict[str, np.ndarray], compression: str = "zip",
-              half: bool = False) -> Path:
+              half: bool = False, durable: bool = True) -> Path:
     """Write float channels (each (H, W)) to an EXR file atomically.
 
     ``compression``: "zip" (lossless), "pxr24" (float32 rounded to 24 bits, lossless for half),
-    "piz", "none". ``half`` stores 16-bit floats.
+    "piz", "none". ``half`` stores 16-bit floats. ``durable``: see
+    :func:`studio.session.atomic.atomic_path`.
     """
     import OpenEXR
 
@@ -38,7 +39,7 @@ def write_exr(path: str | Path, channels: dict[str, np.ndarray], compression: st
     dtype = np.float16 if half else np.float32
     data = {k: np.ascontiguousarray(v, dtype=dtype) for k, v in channels.items()}
     header = {"compression": comp, "type": OpenEXR.scanlineimage}
-    with atomic_path(path) as tmp:
+    with atomic_path(path, durable=durable) as tmp:
         with OpenEXR.File(header, data) as f:
             f.write(str(tmp))
     return Path(path)

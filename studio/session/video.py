@@ -16,6 +16,7 @@ import fractions
 from pathlib import Path
 from typing import Iterator
 
+import numba
 import numpy as np
 
 from studio.session.atomic import atomic_path
@@ -44,19 +45,35 @@ def rgb_to_yuv420(rgb: np.ndarray) -> np.ndarray:
 
     Chroma is the mean of each 2 × 2 block (centre-sited).
     """
-    e = rgb.astype(np.float32) * np.float32(1.0 / 255.0)
-    y = _KR * e[..., 0] + _KG * e[..., 1] + _KB * e[..., 2]
-    cb = (e[..., 2] - y) / (2.0 * (1.0 - _KB))
-    cr = (e[..., 0] - y) / (2.0 * (1.0 - _KR))
-    h, w = y.shape
-    cb = cb.reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
-    cr = cr.reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
+    h, w = rgb.shape[:2]
     out = np.empty((h * 3 // 2, w), np.uint8)
-    out[:h] = np.clip(np.rint(16.0 + 219.0 * y), 0, 255)
-    q = h // 4
-    out[h:h + q] = np.clip(np.rint(128.0 + 224.0 * cb), 0, 255).reshape(q, w)
-    out[h + q:] = np.clip(np.rint(128.0 + 224.0 * cr), 0, 255).reshape(q, w)
+    _rgb_to_yuv420(np.ascontiguousarray(rgb), out)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _rgb_to_yuv420(rgb, out):
+    h, w = rgb.shape[0], rgb.shape[1]
+    kg = 1.0 - _KR - _KB
+    sb, sr = 1.0 / (2.0 * (1.0 - _KB)), 1.0 / (2.0 * (1.0 - _KR))
+    q = h // 4
+    half_w = w // 2
+    for i in range(0, h, 2):
+        for j in range(0, w, 2):
+            cb = 0.0
+            cr = 0.0
+            for di in range(2):
+                for dj in range(2):
+                    r = rgb[i + di, j + dj, 0] / 255.0
+                    g = rgb[i + di, j + dj, 1] / 255.0
+                    b = rgb[i + di, j + dj, 2] / 255.0
+                    y = _KR * r + kg * g + _KB * b
+                    out[i + di, j + dj] = min(max(np.rint(16.0 + 219.0 * y), 0.0), 255.0)
+                    cb += (b - y) * sb
+                    cr += (r - y) * sr
+            k = (i // 2) * half_w + j // 2       # index in the quarter-size chroma plane
+            out[h + k // w, k % w] = min(max(np.rint(128.0 + 224.0 * cb / 4.0), 0.0), 255.0)
+            out[h + q + k // w, k % w] = min(max(np.rint(128.0 + 224.0 * cr / 4.0), 0.0), 255.0)
 
 
 def yuv420_to_rgb(yuv: np.ndarray, full_range: bool = False) -> np.ndarray:

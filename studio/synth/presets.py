@@ -23,12 +23,13 @@ class Preset:
     expressions: tuple[str, ...]      # takes, in shooting order
     texture_size: int                 # UV maps (texels per side)
     mesh_resolution: int              # grid vertices per side (2·(n−1)² triangles)
-    supersample: int                  # sub-pixels per pixel side (pixel integration)
+    supersample: int                  # sub-pixels per pixel side (pixel integration) of the face
     chart_frames: int                 # frames of each colour-chart recording
     board_frames: int                 # frames of each pair's board sweep
     multispectral_size: tuple[int, int]
     crf: int = 18                     # H.264 quality
     blur_sigma: float = 0.5           # lens + optical low-pass blur, pixels
+    target_supersample: int = 2       # sub-pixels of the charts and the board (sharp edges)
 
     def with_overrides(self, frames: int | None = None, expressions: tuple[str, ...] | None = None) -> "Preset":
         p = self
@@ -46,8 +47,8 @@ class Preset:
 
 PRESETS = {
     "tiny": Preset("tiny", 320, 240, 12, ("neutral", "anger"), 512, 161, 2, 4, 24, (160, 120)),
-    "demo": Preset("demo", 960, 540, 60, ALL_EXPRESSIONS, 1024, 161, 2, 8, 60, (320, 240)),
-    "hd": Preset("hd", 1920, 1080, 60, ALL_EXPRESSIONS, 2048, 257, 2, 8, 90, (640, 480)),
+    "demo": Preset("demo", 960, 540, 60, ALL_EXPRESSIONS, 1024, 161, 1, 8, 60, (320, 240)),
+    "hd": Preset("hd", 1920, 1080, 60, ALL_EXPRESSIONS, 2048, 257, 1, 8, 90, (640, 480)),
 }
 
 

@@ -93,9 +93,9 @@ def rasterize(pixels: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: i
     return tri, b0, b1, zbuf
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)  # serial: cameras run in parallel threads
 def _interp(attr, faces, tri, w0, w1, out):
-    for i in numba.prange(tri.shape[0]):
+    for i in range(tri.shape[0]):
         f = tri[i]
         a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
         u, v = w0[i], w1[i]

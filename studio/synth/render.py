@@ -11,7 +11,9 @@ of the pair. Per pixel the camera then sees (dichromatic model, thesis §3.3; Sh
 with ``w_d = Σ_l E_l`` the irradiance from the LED panels (Lambertian panels, inverse-square
 falloff, cosine at the skin) and ``w_s = ρ_s(uv) · Σ_l E_l,raw · (n·h_l)^p`` a Blinn–Phong
 specular lobe (exponent ``p`` = 40; neutral interface reflection, so it adds equally to every
-channel in the white-balanced convention). No cast shadows or subsurface transport are
+channel in the white-balanced convention). Both are evaluated at the mesh's vertices (≈ 1.4 mm
+apart on the procedural head) and interpolated across triangles (Gouraud shading); the
+ground truth's per-pixel ``wd``/``ws`` are those interpolated values. No cast shadows or subsurface transport are
 simulated (the diffuse reflectance of the skin model already integrates the subsurface light).
 
 The eyes (not skin) get a sclera/iris/pupil colour; the open mouth's interior (mouth triangles
@@ -24,6 +26,7 @@ texel-to-pixel ratio) so small maps and small images alias neither way.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -61,6 +64,24 @@ def _lut_bilinear(mu, hv, lut, out):
         for c in range(nc):
             out[i, c] = ((1 - fa) * (1 - fb) * lut[ia, ib, c] + fa * (1 - fb) * lut[ia + 1, ib, c]
                          + (1 - fa) * fb * lut[ia, ib + 1, c] + fa * fb * lut[ia + 1, ib + 1, c])
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _colour_kernel(mu, hemo, h_max, lut, scale, eye_w, eye_col, out):
+    nm, nh, nc = lut.shape
+    for i in numba.prange(mu.shape[0]):
+        a = min(max(mu[i], 0.0), nm - 1.000001)
+        hv = np.cbrt(min(max(hemo[i] / h_max, 0.0), 1.0)) * (nh - 1)  # the LUT's cube-law axis
+        b = min(max(hv, 0.0), nh - 1.000001)
+        ia, ib = int(a), int(b)
+        fa, fb = a - ia, b - ib
+        w00, w10, w01, w11 = (1 - fa) * (1 - fb), fa * (1 - fb), (1 - fa) * fb, fa * fb
+        e = eye_w[i]
+        s = scale[i] * (1.0 - e)
+        for c in range(nc):
+            v = (w00 * lut[ia, ib, c] + w10 * lut[ia + 1, ib, c] + w01 * lut[ia, ib + 1, c]
+                 + w11 * lut[ia + 1, ib + 1, c])
+            out[c // 3, i, c % 3] = s * v + e * eye_col[i, c]
 
 
 def lut_lookup(model: SixPrimaryModel, melanin: np.ndarray, hemoglobin: np.ndarray,
@@ -153,9 +174,9 @@ class FlashImage:
     aux: dict[str, np.ndarray] | None = None  # wd, ws, u, v (H, W) float32 when asked for
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)  # serial: cameras run in parallel threads
 def _shade(pos, nrm, cam, lpos, lnrm, lint, d_ref, exponent, wd, lobe):
-    for i in numba.prange(pos.shape[0]):
+    for i in range(pos.shape[0]):
         px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
         nx, ny, nz = nrm[i, 0], nrm[i, 1], nrm[i, 2]
         vx, vy, vz = cam[0] - px, cam[1] - py, cam[2] - pz
@@ -227,7 +248,12 @@ class SubjectRenderer:
         self._eye_colour, self._eye_weight = self._eyes()
         size = maps.size
         self.size = size
+        # per-texel constants of the colour texture: melanin's LUT coordinate, albedo scale
+        nm = self.stacked_lut.shape[0]
+        self._mel_coord = (first.u_from_melanin(maps.melanin).ravel() * (nm - 1)).astype(np.float32)
+        self._albedo_scale = (maps.detail * (1.0 - 0.85 * maps.regions["nostrils"])).ravel().astype(np.float32)
         self._spec_pyramid = [maps.specular.astype(np.float32)]
+        self._lock = threading.Lock()
         f = mesh.faces
         self._neutral_area = self._areas(mesh.vertices, f)
         fx, fy = uv_to_mm(mesh.uv[f, 0].mean(axis=1), mesh.uv[f, 1].mean(axis=1))
@@ -262,13 +288,35 @@ class SubjectRenderer:
         col = col * (1 - 0.95 * pupil)[..., None]
         return col.astype(np.float32), self.maps.regions["eyes"].astype(np.float32)
 
+    @staticmethod
+    def block(cam: VirtualCamera) -> int:
+        """Index of a camera's 3-channel block in :meth:`colour_texture`: 2·(pair − 1) + side."""
+        return 2 * (cam.pair - 1) + (0 if cam.side == "left" else 1)
+
     def colour_texture(self, hemoglobin: np.ndarray) -> np.ndarray:
-        """White-balanced diffuse albedo (size, size, 6·pairs) for a hemoglobin map (detail applied)."""
-        m = self.maps
-        col = lut_lookup(self._axes_model, m.melanin, hemoglobin, self.stacked_lut)
-        col *= (m.detail * (1.0 - 0.85 * m.regions["nostrils"]))[..., None]
-        w = self._eye_weight[..., None]
-        return (col * (1 - w) + self._eye_colour * w).astype(np.float32)
+        """White-balanced diffuse albedo (2·pairs, size, size, 3) for a hemoglobin map (detail
+        applied): block :meth:`block` holds one camera's three channels."""
+        lut = self.stacked_lut
+        nm, nh, nc = lut.shape
+        size = self.size
+        out = np.empty((nc // 3, size * size, 3), np.float32)
+        _colour_kernel(self._mel_coord, np.ascontiguousarray(hemoglobin, np.float32).ravel(),
+                       np.float32(self._axes_model.hemoglobin_max), lut, self._albedo_scale, self._eye_weight.ravel(),
+                       self._eye_colour.reshape(-1, nc), out)
+        return out.reshape(nc // 3, size, size, 3)
+
+    def camera_textures(self, colour: np.ndarray, cameras: list[VirtualCamera]) -> dict[str, np.ndarray]:
+        """Each camera's albedo block prefiltered to its footprint (pass supersampled cameras)."""
+        out: dict[str, np.ndarray] = {}
+        chains: dict[int, list[np.ndarray]] = {}
+        for cam in cameras:
+            b = self.block(cam)
+            chain = chains.setdefault(b, [colour[b]])
+            level = self.texture_level(cam)
+            while len(chain) <= level:
+                chain.append(cv2.pyrDown(chain[-1]))
+            out[cam.id] = chain[level]
+        return out
 
     def texture_level(self, cam: VirtualCamera) -> int:
         """Pyramid level matching ``cam``'s pixel footprint (pass the supersampled camera)."""
@@ -281,43 +329,31 @@ class SubjectRenderer:
         ratio = mm_per_px / (UV_SPAN_MM / self.size)
         return int(max(0, np.floor(np.log2(max(ratio, 1e-6)) + 0.25)))
 
-    @staticmethod
-    def pyramid(tex: np.ndarray, levels: int) -> list[np.ndarray]:
-        out = [tex]
-        for _ in range(levels):
-            t = out[-1]
-            if t.ndim == 3 and t.shape[2] > 4:
-                parts = [cv2.pyrDown(np.ascontiguousarray(t[..., i:i + 3])) for i in range(0, t.shape[2], 3)]
-                out.append(np.concatenate([p if p.ndim == 3 else p[..., None] for p in parts], axis=2))
-            else:
-                out.append(cv2.pyrDown(t))
-        return out
-
     # -- one camera --------------------------------------------------------------------------
     def render(self, cam: VirtualCamera, vertices: np.ndarray, normals: np.ndarray,
-               colour_pyramid: list[np.ndarray], cavity: np.ndarray | None = None,
+               texture: np.ndarray, cavity: np.ndarray | None = None,
                want_aux: bool = False) -> FlashImage:
         """Render one camera's global-shutter image of the subject at one instant.
 
-        ``colour_pyramid`` is :meth:`pyramid` of :meth:`colour_texture`; ``vertices``/``normals``
+        ``texture`` is this camera's entry of :meth:`camera_textures`; ``vertices``/``normals``
         (N, 3) world mm of the mesh at that instant; ``cavity`` (F,) from :meth:`cavity`.
         """
         H, W = cam.height, cam.width
         px, z = cam.project(vertices)
         tri, b0, b1, zbuf = rasterize(px, z, self.mesh.faces, W, H)
         mask = tri >= 0
-        uv = interpolate(self.mesh.uv, self.mesh.faces, tri, b0, b1, mask)
-        pos = interpolate(vertices, self.mesh.faces, tri, b0, b1, mask)
-        nrm = interpolate(normals, self.mesh.faces, tri, b0, b1, mask)
-        nrm /= np.maximum(np.sqrt(np.einsum("ij,ij->i", nrm, nrm))[:, None], 1e-9)
-        wd, lobe = shade(pos, nrm, cam.centre, self.rig.lights)
-        level = min(self.texture_level(cam), len(colour_pyramid) - 1)
-        ch = 6 * (cam.pair - 1) + (0 if cam.side == "left" else 3)
-        tex = colour_pyramid[level]
-        rho = sample_texture(np.ascontiguousarray(tex[..., ch:ch + 3]), uv)
-        while len(self._spec_pyramid) <= level:
-            self._spec_pyramid.append(cv2.pyrDown(self._spec_pyramid[-1]))
-        rho_s = sample_texture(self._spec_pyramid[level], uv)[:, 0]
+        # shading per vertex (the mesh is ≈ 1.4 mm fine), interpolated per pixel (Gouraud)
+        wd_v, lobe_v = shade(vertices, normals, cam.centre, self.rig.lights)
+        attrs = np.concatenate([self.mesh.uv, wd_v[:, None], lobe_v[:, None]], axis=1)
+        per_px = interpolate(attrs, self.mesh.faces, tri, b0, b1, mask)
+        uv, wd, lobe = per_px[:, :2], per_px[:, 2], per_px[:, 3]
+        level = self.texture_level(cam)
+        rho = sample_texture(texture, uv)
+        with self._lock:  # cameras render in parallel threads
+            while len(self._spec_pyramid) <= level:
+                self._spec_pyramid.append(cv2.pyrDown(self._spec_pyramid[-1]))
+            spec = self._spec_pyramid[level]
+        rho_s = sample_texture(spec, uv)[:, 0]
         ws = rho_s * lobe
         if cavity is not None and cavity.any():
             dark = cavity[tri[mask]]

@@ -30,8 +30,8 @@ class FaceScene:
         self.ss = int(supersample)
         self.blur = float(blur_sigma)
         self._t: float | None = None
-        levels = max(renderer.texture_level(c.scaled(self.ss)) for c in renderer.rig.cameras)
-        self._levels = levels
+        self._cams = [c.scaled(self.ss) for c in renderer.rig.cameras]
+        self._blood_key: tuple[float, float] | None = None
 
     def prepare(self, t: float) -> None:
         if self._t == t:
@@ -40,14 +40,17 @@ class FaceScene:
         self.vertices = m.vertices(t)
         self.normals = self.renderer.mesh.normals(self.vertices)
         self.cavity = self.renderer.cavity(self.vertices)
-        self.hemoglobin = m.hemoglobin(self.renderer.maps.hemoglobin, t)
-        tex = self.renderer.colour_texture(self.hemoglobin)
-        self.pyramid = self.renderer.pyramid(tex, self._levels)
+        key = (float(m.geometry_weight(t)), float(m.emotion_weight(t)))
+        if key != self._blood_key:  # the blood is still (neutral, or the held apex): reuse
+            self.hemoglobin = m.hemoglobin(self.renderer.maps.hemoglobin, t)
+            colour = self.renderer.colour_texture(self.hemoglobin)
+            self.textures = self.renderer.camera_textures(colour, self._cams)
+            self._blood_key = key
         self._t = t
 
     def render(self, cam: VirtualCamera, t: float, want_aux: bool = False) -> FlashImage:
         self.prepare(t)
-        img = self.renderer.render(cam.scaled(self.ss), self.vertices, self.normals, self.pyramid,
+        img = self.renderer.render(cam.scaled(self.ss), self.vertices, self.normals, self.textures[cam.id],
                                    self.cavity, want_aux=want_aux)
         return finish_flash(img, self.ss, self.blur)
 

@@ -15,6 +15,7 @@ H.264 compression follows in :class:`studio.session.video.VideoWriter`.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from studio.synth.cameras import VirtualCamera
@@ -45,6 +46,22 @@ class Sensor:
 
     def record(self, linear: np.ndarray, noise: bool = True) -> np.ndarray:
         """(H, W, 3) uint8 code values of a frame's linear values."""
-        x = self.noisy(linear) if noise else np.asarray(linear, np.float32)
-        level = np.clip(x * (ADC_LEVELS - 1) + 0.5, 0, ADC_LEVELS - 1).astype(np.int32)
-        return self.code_lut[level]
+        x = np.ascontiguousarray(linear, dtype=np.float32)
+        if x.ndim != 3 or x.shape[2] != 3:
+            raise ValueError(f"a frame is (H, W, 3) linear values, got {x.shape}")
+        z = self.rng.standard_normal(x.shape, dtype=np.float32) if noise else np.zeros(x.shape, np.float32)
+        out = np.empty(x.shape, np.uint8)
+        _record(x.reshape(-1, 3), z.reshape(-1, 3), self._shot, self._read ** 2, self.code_lut,
+                out.reshape(-1, 3))
+        return out
+
+
+@numba.njit(cache=True, nogil=True)  # serial: cameras run in parallel threads
+def _record(x, z, shot, read2, lut, out):
+    top = lut.shape[0] - 1
+    for i in range(x.shape[0]):
+        for c in range(3):
+            v = max(x[i, c], 0.0)
+            v = v + np.sqrt(v * shot[c] + read2[c]) * z[i, c]
+            level = int(v * top + 0.5)
+            out[i, c] = lut[min(max(level, 0), top)]

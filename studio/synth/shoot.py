@@ -7,6 +7,7 @@ reach (two or three) are held; frames are encoded as soon as no later flash can 
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -55,14 +56,16 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
          *, crf: int = 18, max_frames: int | None = None, scene_t0: float | None = None,
          on_flash: Callable[[int, float, dict[str, FlashImage], int | None], None] | None = None,
          aux_middle: bool = False,
-         progress: Callable[[float, str], None] | None = None) -> Filmed:
+         progress: Callable[[float, str], None] | None = None, workers: int = 2) -> Filmed:
     """Film ``scene`` with ``cameras`` over the recording ``timing``; write one video per camera.
 
     ``scene.render(cam, t)`` is called with scene time ``t = flash time − scene_t0`` (default:
     the record trigger). ``on_flash(index, flash_time, images, aux_index)`` sees every flash's
     images (for the ground truth); with ``aux_middle`` the middle flash is rendered with auxiliary maps
     (its index is returned as ``aux_flash``).
-    ``progress(fraction, message)`` is called per flash (it may raise to cancel).
+    ``progress(fraction, message)`` is called per flash (it may raise to cancel). Cameras are
+    rendered, recorded and encoded by ``workers`` threads (the kernels release the GIL);
+    every camera keeps its own state and random stream, so the output does not depend on it.
     """
     if timing.strobe_on is None:
         raise ValueError(f"recording {timing.name!r} has no strobe: the virtual rig films under strobe only")
@@ -79,17 +82,22 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
     aux_flash = len(flashes) // 2 if aux_middle else None
     writers = {c.id: VideoWriter(videos[c.id], c.width, c.height, NOMINAL_RATE, crf=crf)
                for c in cameras}
+
+    def camera_step(cam: VirtualCamera, tf: float, aux: bool) -> FlashImage:
+        # one camera's whole path for one flash; each camera's state is touched by one thread
+        img = scene.render(cam, tf - t0, want_aux=aux)
+        for _, frame in composers[cam.id].add(tf, img.linear):
+            writers[cam.id].write(sensors[cam.id].record(frame))
+        return img
+
+    pool = ThreadPoolExecutor(max_workers=max(1, min(workers, len(cameras))), thread_name_prefix="camera")
     try:
         for i, tf in enumerate(flashes):
             if progress is not None:
                 progress(i / max(len(flashes), 1), f"{timing.name}: flash {i + 1}/{len(flashes)}")
             scene.prepare(tf - t0)
-            images = {}
-            for cam in cameras:
-                img = scene.render(cam, tf - t0, want_aux=i == aux_flash)
-                images[cam.id] = img
-                for _, frame in composers[cam.id].add(tf, img.linear):
-                    writers[cam.id].write(sensors[cam.id].record(frame))
+            futures = {cam.id: pool.submit(camera_step, cam, tf, i == aux_flash) for cam in cameras}
+            images = {cid: fut.result() for cid, fut in futures.items()}
             if on_flash is not None:
                 on_flash(i, tf, images, aux_flash)
         for cam in cameras:
@@ -98,9 +106,12 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
         for w in writers.values():
             w.close()
     except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
         for w in writers.values():
             w.abort()
         raise
+    finally:
+        pool.shutdown(wait=True)
     if progress is not None:
         progress(1.0, f"{timing.name}: done")
     return Filmed(timelines, flashes, aux_flash)

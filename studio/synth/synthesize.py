@@ -166,9 +166,18 @@ def _shoot(p: Preset, seed: int, s_dir: Path, t_dir: Path, filt: str, mesh_path,
     else:
         face = make_face_mesh(p.mesh_resolution)
     rig = make_rig_layout(p.width, p.height, seed, filter_name=filt)
-    illum = library.illuminant(rig.illuminant)
     renderer = SubjectRenderer(rig, maps, face)
     truth = TruthWriter(t_dir)
+    try:
+        return _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, renderer, calibration, prog)
+    finally:
+        truth.close()
+
+
+def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, renderer, calibration, prog) -> dict:
+    report = prog("setup")
+    report(0.5, "ground truth of the subject")
+    illum = library.illuminant(rig.illuminant)
     truth.subject(maps, face)
     host = VirtualHost(s_dir / "rig-log.jsonl", epoch=EPOCH)
     host.connect()
@@ -195,7 +204,7 @@ def _shoot(p: Preset, seed: int, s_dir: Path, t_dir: Path, filt: str, mesh_path,
             ch = chart(name)
             timing = record(f"calibration-{name}", "", p.chart_frames)
             rel, paths = rel_videos(f"calibration/charts/{name}", rig.cameras)
-            scene = ChartScene(ch, rig, illum, p.supersample, p.blur_sigma)
+            scene = ChartScene(ch, rig, illum, p.target_supersample, p.blur_sigma)
             filmed = film(scene, rig.cameras, timing, paths, seed * 1000 + 11 + i, crf=p.crf,
                           max_frames=p.chart_frames,
                           progress=lambda f, m, i=i: rep((i + f) / len(CHART_NAMES), m))
@@ -215,7 +224,7 @@ def _shoot(p: Preset, seed: int, s_dir: Path, t_dir: Path, filt: str, mesh_path,
             motion = BoardMotion(spec, k, (p.board_frames + 0.5) * period, seed)
             poses = []
             rel, paths = rel_videos(f"calibration/board/pair{k}", cams)
-            filmed = film(BoardScene(motion, rig, p.supersample, p.blur_sigma), cams, timing, paths,
+            filmed = film(BoardScene(motion, rig, p.target_supersample, p.blur_sigma), cams, timing, paths,
                           seed * 1000 + 21 + k, crf=p.crf, max_frames=p.board_frames,
                           on_flash=lambda f, tf, imgs, aux, tm=timing, mo=motion: poses.append(
                               {"R": mo.pose(tf - tm.trigger)[0].tolist(), "t": mo.pose(tf - tm.trigger)[1].tolist()}),

@@ -30,6 +30,8 @@ Arrays are read with ``allow_pickle=False``; nothing is ever unpickled.
 from __future__ import annotations
 
 import json
+import queue
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -57,11 +59,50 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
 
 
 class TruthWriter:
-    """Writes a ground-truth folder (files as they are produced; ``truth.json`` last)."""
+    """Writes a ground-truth folder (files as they are produced; ``truth.json`` last).
 
-    def __init__(self, root: str | Path):
+    Per-flash depth maps are written by one background thread (a bounded queue, so rendering
+    never runs far ahead); :meth:`close` waits for it and re-raises any write error.
+    """
+
+    def __init__(self, root: str | Path, background: bool = True):
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
+        self._queue: queue.Queue | None = None
+        self._error: BaseException | None = None
+        if background:
+            self._queue = queue.Queue(maxsize=16)
+            self._thread = threading.Thread(target=self._work, name="truth-writer", daemon=True)
+            self._thread.start()
+
+    def _work(self) -> None:
+        assert self._queue is not None
+        while True:
+            job = self._queue.get()
+            if job is None:
+                return
+            if self._error is None:
+                try:
+                    job()
+                except BaseException as exc:  # reported by close()
+                    self._error = exc
+
+    def _submit(self, job) -> None:
+        if self._error is not None:
+            raise self._error
+        if self._queue is None:
+            job()
+        else:
+            self._queue.put(job)
+
+    def close(self) -> None:
+        """Finish pending writes; raise the first error a background write met."""
+        if self._queue is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._queue = None
+        if self._error is not None:
+            raise self._error
 
     def subject(self, maps, mesh: FaceMesh) -> None:
         write_exr(self.root / "subject" / "maps.exr", maps.arrays())
@@ -75,8 +116,9 @@ class TruthWriter:
         write_exr(self.root / "takes" / take / "hemoglobin.exr", {"strain": strain, "emotion": emotion})
 
     def depth(self, take: str, cam: str, flash: int, depth: np.ndarray) -> None:
-        write_exr(self.root / "takes" / take / "depth" / cam / f"flash-{flash:04d}.exr", {"Z": depth},
-                  compression="pxr24")
+        # the truth folder is made visible as a whole at the end: no per-file fsync needed
+        path = self.root / "takes" / take / "depth" / cam / f"flash-{flash:04d}.exr"
+        self._submit(lambda: write_exr(path, {"Z": depth}, compression="pxr24", durable=False))
 
     def reference(self, take: str, cam: str, image) -> None:
         ch = {"R": image.linear[..., 0], "G": image.linear[..., 1], "B": image.linear[..., 2], "depth": image.depth}
@@ -89,6 +131,7 @@ class TruthWriter:
         write_exr(self.root / "takes" / take / "reference" / f"{cam}-{which}.exr", ch)
 
     def index(self, data: dict) -> None:
+        self.close()
         write_json_atomic(self.root / "truth.json", {"format": TRUTH_FORMAT, **data})
 
 

@@ -55,7 +55,7 @@ def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.
 def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None) -> Path:
     """Wavefront OBJ (per-vertex UVs, so ``f a/a b/b c/c``)."""
     lines = ["# six-primary studio"]
-    lines += [f"v {x:.6g} {y:.6g} {z:.6g}" for x, y, z in np.asarray(vertices, float)]
+    lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in np.asarray(vertices, float)]
     if uv is not None:
         lines += [f"vt {s:.7g} {t:.7g}" for s, t in np.asarray(uv, float)]
         lines += [f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}" for a, b, c in np.asarray(faces)]
@@ -199,6 +199,12 @@ def read_obj(path: str | Path) -> FaceMesh:
         raise MeshError(f"{path}: no faces")
     if not vt:
         raise MeshError(f"{path}: the mesh has no UVs (vt lines)")
+    if len(v) == len(vt) and all(vi == ti for vi, ti in index):
+        # one UV per vertex (as the studio writes): keep the file's vertex order
+        order = np.empty(len(out_v), dtype=np.int64)
+        for (vi, _), k in index.items():
+            order[k] = vi
+        return _checked(path, np.array(v), order[np.array(faces)], np.array(vt))
     return _checked(path, np.array(out_v), np.array(faces), np.array(out_uv))
 
 

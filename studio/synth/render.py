@@ -67,8 +67,9 @@ def _lut_bilinear(mu, hv, lut, out):
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _colour_kernel(mu, hemo, h_max, lut, scale, eye_w, eye_col, out):
-    nm, nh, nc = lut.shape
+def _colour_kernel(mu, hemo, h_max, lut, c0, scale, eye_index, eye_w, eye_col, out):
+    """Albedo of channels c0..c0+2 of the stacked LUT for every texel (one camera block)."""
+    nm, nh, _ = lut.shape
     for i in numba.prange(mu.shape[0]):
         a = min(max(mu[i], 0.0), nm - 1.000001)
         hv = np.cbrt(min(max(hemo[i] / h_max, 0.0), 1.0)) * (nh - 1)  # the LUT's cube-law axis
@@ -76,12 +77,14 @@ def _colour_kernel(mu, hemo, h_max, lut, scale, eye_w, eye_col, out):
         ia, ib = int(a), int(b)
         fa, fb = a - ia, b - ib
         w00, w10, w01, w11 = (1 - fa) * (1 - fb), fa * (1 - fb), (1 - fa) * fb, fa * fb
-        e = eye_w[i]
+        k = eye_index[i]
+        e = eye_w[k] if k >= 0 else 0.0
         s = scale[i] * (1.0 - e)
-        for c in range(nc):
-            v = (w00 * lut[ia, ib, c] + w10 * lut[ia + 1, ib, c] + w01 * lut[ia, ib + 1, c]
-                 + w11 * lut[ia + 1, ib + 1, c])
-            out[c // 3, i, c % 3] = s * v + e * eye_col[i, c]
+        for c in range(3):
+            cc = c0 + c
+            v = (w00 * lut[ia, ib, cc] + w10 * lut[ia + 1, ib, cc] + w01 * lut[ia, ib + 1, cc]
+                 + w11 * lut[ia + 1, ib + 1, cc])
+            out[i, c] = s * v + (e * eye_col[k, cc] if k >= 0 else 0.0)
 
 
 def lut_lookup(model: SixPrimaryModel, melanin: np.ndarray, hemoglobin: np.ndarray,
@@ -169,7 +172,7 @@ def finish_flash(image: "FlashImage", factor: int, blur_sigma: float) -> "FlashI
 class FlashImage:
     """One camera's global-shutter image of one flash."""
 
-    linear: np.ndarray     # (H, W, 3) float32 camera-linear value (gains applied, no noise)
+    linear: np.ndarray | None  # (H, W, 3) float32 camera-linear value (gains applied, no noise)
     depth: np.ndarray      # (H, W) float32 mm along the optical axis; 0 where not the subject
     aux: dict[str, np.ndarray] | None = None  # wd, ws, u, v (H, W) float32 when asked for
 
@@ -245,7 +248,7 @@ class SubjectRenderer:
         self._axes_model = first
         #: (Nm, Nh, 6·pairs) stacked lookup surfaces, channel 6(k−1)+c for pair k
         self.stacked_lut = np.concatenate([m.lut for _, m in sorted(self.pair_models.items())], axis=2).astype(np.float32)
-        self._eye_colour, self._eye_weight = self._eyes()
+        self._eye_index, self._eye_weight, self._eye_colour = self._eyes()
         size = maps.size
         self.size = size
         # per-texel constants of the colour texture: melanin's LUT coordinate, albedo scale
@@ -272,50 +275,62 @@ class SubjectRenderer:
         return (np.clip((stretch - 1.8) / 1.5, 0.0, 1.0) * self._mouth_faces).astype(np.float32)
 
     # -- textures ----------------------------------------------------------------------------
-    def _eyes(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-texel eye colour (size, size, 6·pairs) and its weight (size, size)."""
+    def _eyes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The eyes, sparsely: per-texel index (size²,) int32 into (weight (E,), colour (E, 6·pairs))
+        for the E texels the eye mask touches (−1 elsewhere)."""
         size = self.maps.size
-        u, v = uv_grid(size)
-        x, y = uv_to_mm(u, v)
+        w_all = self.maps.regions["eyes"].ravel()
+        idx = np.flatnonzero(w_all > 0)
+        index = np.full(size * size, -1, np.int32)
+        index[idx] = np.arange(idx.size, dtype=np.int32)
+        i, j = np.divmod(idx, size)
+        x, y = uv_to_mm((j + 0.5) / size, 1.0 - (i + 0.5) / size)
         L = self.layout
         r = np.hypot(np.abs(x) - L.eye_x, y - L.eye_y)
-        iris = np.clip((5.8 - r) / 0.5 + 0.5, 0, 1)
-        pupil = np.clip((2.2 - r) / 0.4 + 0.5, 0, 1)
+        iris = np.clip((5.8 - r) / 0.5 + 0.5, 0, 1)[:, None]
+        pupil = np.clip((2.2 - r) / 0.4 + 0.5, 0, 1)[:, None]
         n_ch = self.stacked_lut.shape[2]
         sclera = np.full(n_ch, 0.32, np.float32)
         iris_col = lut_lookup(self._axes_model, np.array([0.22]), np.array([0.004]), self.stacked_lut)[0] * 1.4
-        col = (sclera[None, None, :] * (1 - iris)[..., None] + iris_col[None, None, :] * iris[..., None])
-        col = col * (1 - 0.95 * pupil)[..., None]
-        return col.astype(np.float32), self.maps.regions["eyes"].astype(np.float32)
+        col = (sclera[None, :] * (1 - iris) + iris_col[None, :] * iris) * (1 - 0.95 * pupil)
+        return index, w_all[idx].astype(np.float32), np.ascontiguousarray(col, np.float32)
 
     @staticmethod
     def block(cam: VirtualCamera) -> int:
         """Index of a camera's 3-channel block in :meth:`colour_texture`: 2·(pair − 1) + side."""
         return 2 * (cam.pair - 1) + (0 if cam.side == "left" else 1)
 
-    def colour_texture(self, hemoglobin: np.ndarray) -> np.ndarray:
-        """White-balanced diffuse albedo (2·pairs, size, size, 3) for a hemoglobin map (detail
-        applied): block :meth:`block` holds one camera's three channels."""
-        lut = self.stacked_lut
-        nm, nh, nc = lut.shape
+    def colour_texture(self, hemoglobin: np.ndarray, block: int) -> np.ndarray:
+        """White-balanced diffuse albedo (size, size, 3) of one camera block (:meth:`block`) for a
+        hemoglobin map, detail applied."""
         size = self.size
-        out = np.empty((nc // 3, size * size, 3), np.float32)
+        out = np.empty((size * size, 3), np.float32)
         _colour_kernel(self._mel_coord, np.ascontiguousarray(hemoglobin, np.float32).ravel(),
-                       np.float32(self._axes_model.hemoglobin_max), lut, self._albedo_scale, self._eye_weight.ravel(),
-                       self._eye_colour.reshape(-1, nc), out)
-        return out.reshape(nc // 3, size, size, 3)
+                       np.float32(self._axes_model.hemoglobin_max), self.stacked_lut, 3 * int(block),
+                       self._albedo_scale, self._eye_index, self._eye_weight, self._eye_colour, out)
+        return out.reshape(size, size, 3)
 
-    def camera_textures(self, colour: np.ndarray, cameras: list[VirtualCamera]) -> dict[str, np.ndarray]:
-        """Each camera's albedo block prefiltered to its footprint (pass supersampled cameras)."""
+    def camera_textures(self, hemoglobin: np.ndarray, cameras: list[VirtualCamera]) -> dict[str, np.ndarray]:
+        """Each camera's albedo prefiltered to its footprint (pass supersampled cameras).
+
+        Blocks are computed one at a time and reduced at once, so only one full-size block is
+        ever held (memory stays ≈ size²·12 bytes whatever the rig).
+        """
         out: dict[str, np.ndarray] = {}
-        chains: dict[int, list[np.ndarray]] = {}
+        by_block: dict[int, list[VirtualCamera]] = {}
         for cam in cameras:
-            b = self.block(cam)
-            chain = chains.setdefault(b, [colour[b]])
-            level = self.texture_level(cam)
-            while len(chain) <= level:
-                chain.append(cv2.pyrDown(chain[-1]))
-            out[cam.id] = chain[level]
+            by_block.setdefault(self.block(cam), []).append(cam)
+        for b, cams in sorted(by_block.items()):
+            levels = sorted({self.texture_level(c) for c in cams})
+            chain = [self.colour_texture(hemoglobin, b)]
+            kept: dict[int, np.ndarray] = {}
+            for level in range(levels[-1] + 1):
+                if level > 0:
+                    chain = [cv2.pyrDown(chain[0])]
+                if level in levels:
+                    kept[level] = chain[0]
+            for c in cams:
+                out[c.id] = kept[self.texture_level(c)]
         return out
 
     def texture_level(self, cam: VirtualCamera) -> int:

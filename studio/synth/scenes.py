@@ -43,8 +43,8 @@ class FaceScene:
         key = (float(m.geometry_weight(t)), float(m.emotion_weight(t)))
         if key != self._blood_key:  # the blood is still (neutral, or the held apex): reuse
             self.hemoglobin = m.hemoglobin(self.renderer.maps.hemoglobin, t)
-            colour = self.renderer.colour_texture(self.hemoglobin)
-            self.textures = self.renderer.camera_textures(colour, self._cams)
+            self.textures = None  # release the previous textures before making the next
+            self.textures = self.renderer.camera_textures(self.hemoglobin, self._cams)
             self._blood_key = key
         self._t = t
 

@@ -61,7 +61,8 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
 
     ``scene.render(cam, t)`` is called with scene time ``t = flash time − scene_t0`` (default:
     the record trigger). ``on_flash(index, flash_time, images, aux_index)`` sees every flash's
-    images (for the ground truth); with ``aux_middle`` the middle flash is rendered with auxiliary maps
+    images (for the ground truth; their ``linear`` is kept only within one flash of
+    ``aux_index``, None elsewhere); with ``aux_middle`` the middle flash is rendered with auxiliary maps
     (its index is returned as ``aux_flash``).
     ``progress(fraction, message)`` is called per flash (it may raise to cancel). Cameras are
     rendered, recorded and encoded by ``workers`` threads (the kernels release the GIL);
@@ -83,11 +84,13 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
     writers = {c.id: VideoWriter(videos[c.id], c.width, c.height, NOMINAL_RATE, crf=crf)
                for c in cameras}
 
-    def camera_step(cam: VirtualCamera, tf: float, aux: bool) -> FlashImage:
+    def camera_step(cam: VirtualCamera, tf: float, i: int) -> FlashImage:
         # one camera's whole path for one flash; each camera's state is touched by one thread
-        img = scene.render(cam, tf - t0, want_aux=aux)
+        img = scene.render(cam, tf - t0, want_aux=i == aux_flash)
         for _, frame in composers[cam.id].add(tf, img.linear):
             writers[cam.id].write(sensors[cam.id].record(frame))
+        if aux_flash is None or abs(i - aux_flash) > 1:
+            img = FlashImage(None, img.depth, img.aux)  # only depth goes on: keep memory flat
         return img
 
     pool = ThreadPoolExecutor(max_workers=max(1, min(workers, len(cameras))), thread_name_prefix="camera")
@@ -96,7 +99,7 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
             if progress is not None:
                 progress(i / max(len(flashes), 1), f"{timing.name}: flash {i + 1}/{len(flashes)}")
             scene.prepare(tf - t0)
-            futures = {cam.id: pool.submit(camera_step, cam, tf, i == aux_flash) for cam in cameras}
+            futures = {cam.id: pool.submit(camera_step, cam, tf, i) for cam in cameras}
             images = {cid: fut.result() for cid, fut in futures.items()}
             if on_flash is not None:
                 on_flash(i, tf, images, aux_flash)

@@ -258,11 +258,12 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
         motion = TakeMotion(face, expr, duration, seed, maps.hemoglobin, maps.regions)
         scene = FaceScene(renderer, motion, p.supersample, p.blur_sigma)
         rel, paths = rel_videos(f"takes/{expr}", rig.cameras)
-        verts, weights = [], {"strain": [], "emotion": []}
+        verts = truth.take_vertices(expr, face.n_vertices)
+        weights: dict[str, list[float]] = {"strain": [], "emotion": []}
 
         def on_flash(f, tf, imgs, ref, expr=expr, timing=timing, scene=scene, motion=motion):
             ts = tf - timing.trigger
-            verts.append(scene.vertices.copy())
+            verts.append(scene.vertices)
             weights["strain"].append(float(motion.geometry_weight(ts)))
             weights["emotion"].append(float(motion.emotion_weight(ts)))
             for cid, img in imgs.items():
@@ -275,7 +276,7 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
         filmed = film(scene, rig.cameras, timing, paths, seed * 1000 + 31 + i, crf=p.crf, max_frames=p.frames,
                       on_flash=on_flash, aux_middle=True,
                       progress=lambda f, m, i=i: rep((i + f) / len(p.expressions), m))
-        truth.take_vertices(expr, np.stack(verts))
+        verts.close()
         truth.take_hemoglobin(expr, motion.strain_basis, motion.emotion_basis)
         takes.append(Take(expr, expr, {c: Video(rel[c], filmed.frames(c)) for c in rel},
                           host.host_time(timing.start), host.host_time(timing.stop)))

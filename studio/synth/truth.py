@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import queue
+import shutil
 import threading
 from pathlib import Path
 
@@ -52,10 +53,36 @@ def truth_folder(out: str | Path) -> Path:
     return Path(out) / "truth"
 
 
-def _save_npy(path: Path, array: np.ndarray) -> None:
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.save(fh, np.ascontiguousarray(array), allow_pickle=False)
+class NpyStream:
+    """Write a (n, *shape) float32 ``.npy`` one (*shape) slice at a time (memory: one slice).
+
+    Slices go to a raw side file; :meth:`close` writes the real ``.npy`` (header + data) and
+    removes it. Nothing is held in memory, so takes of any length stream.
+    """
+
+    def __init__(self, path: Path, shape: tuple[int, ...]):
+        self.path = Path(path)
+        self.shape = tuple(int(x) for x in shape)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._raw = self.path.with_name(self.path.name + ".raw")
+        self._fh = open(self._raw, "wb")
+        self.count = 0
+
+    def append(self, array: np.ndarray) -> None:
+        a = np.ascontiguousarray(array, dtype="<f4")
+        if a.shape != self.shape:
+            raise ValueError(f"{self.path.name}: slice must be {self.shape}, got {a.shape}")
+        self._fh.write(a.tobytes())
+        self.count += 1
+
+    def close(self) -> None:
+        self._fh.close()
+        header = {"descr": "<f4", "fortran_order": False, "shape": (self.count, *self.shape)}
+        with atomic_path(self.path, durable=False) as tmp:
+            with open(tmp, "wb") as out, open(self._raw, "rb") as src:
+                np.lib.format.write_array_header_2_0(out, header)
+                shutil.copyfileobj(src, out, 16 << 20)
+        self._raw.unlink()
 
 
 class TruthWriter:
@@ -109,8 +136,9 @@ class TruthWriter:
         write_exr(self.root / "subject" / "regions.exr", maps.regions)
         write_ply(self.root / "subject" / "mesh.ply", mesh.vertices, mesh.faces, mesh.uv)
 
-    def take_vertices(self, take: str, vertices: np.ndarray) -> None:
-        _save_npy(self.root / "takes" / take / "vertices.npy", vertices.astype(np.float32))
+    def take_vertices(self, take: str, n_vertices: int) -> NpyStream:
+        """A stream for the take's (flashes, vertices, 3) mesh positions, one flash at a time."""
+        return NpyStream(self.root / "takes" / take / "vertices.npy", (int(n_vertices), 3))
 
     def take_hemoglobin(self, take: str, strain: np.ndarray, emotion: np.ndarray) -> None:
         write_exr(self.root / "takes" / take / "hemoglobin.exr", {"strain": strain, "emotion": emotion})

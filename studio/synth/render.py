@@ -37,7 +37,7 @@ import numpy as np
 from studio.core import library
 from studio.core.primaries import SixPrimaryModel
 from studio.synth.cameras import RigLayout, VirtualCamera
-from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, uv_grid, uv_to_mm
+from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, uv_to_mm
 from studio.synth.face_mesh import FaceMesh
 from studio.synth.raster import interpolate, rasterize
 from studio.synth.skin_maps import SkinMaps

@@ -98,7 +98,7 @@ class TruthWriter:
         self._queue: queue.Queue | None = None
         self._error: BaseException | None = None
         if background:
-            self._queue = queue.Queue(maxsize=16)
+            self._queue = queue.Queue(maxsize=8)
             self._thread = threading.Thread(target=self._work, name="truth-writer", daemon=True)
             self._thread.start()
 

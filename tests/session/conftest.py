@@ -41,7 +41,7 @@ def session_dir(tmp_path):
         videos[c.id] = Video(rel, FRAMES)
     (root / "rig-log.jsonl").write_text('{"t":1.0,"mono":1.0,"kind":"take","action":"start","name":"neutral"}\n'
                                          '{"t":2.5,"mono":2.5,"kind":"take","action":"stop","name":"neutral"}\n')
-    chart = f"calibration/charts/cc24/cam1.mp4"
+    chart = "calibration/charts/cc24/cam1.mp4"
     write_video(root / chart, frames=3)
     (root / "calibration/multispectral").mkdir(parents=True)
     (root / "calibration/multispectral/b400.png").write_bytes(b"\x89PNG fake but readable")

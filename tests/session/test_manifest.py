@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from studio.session import Session, SessionError, load_manifest, save_manifest
+from studio.session import Session, SessionError, load_manifest
 from studio.session.atomic import write_json_atomic
 from studio.session.manifest import MANIFEST_NAME
 

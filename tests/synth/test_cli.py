@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -51,6 +54,13 @@ def test_demo_headless_reuses_a_valid_session(tmp_path, capsys, monkeypatch):
     summary = json.loads(captured.out)
     assert summary["made_now"] is False and summary["session"] == str(folder / "session")
     assert "reusing" in captured.err
+    # headless means no Qt at all
+    probe = ("import sys; from studio.cli import main; "
+             f"rc = main(['demo', '--headless', '--dir', {str(folder)!r}, '--preset', 'tiny', '--frames', '2', "
+             "'--quiet']); print(rc, 'PySide6' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "QT_QPA_PLATFORM", "WAYLAND_DISPLAY")}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "0 False"
     # other settings, or a damaged session, are not reused
     assert not reusable(folder, "demo", 0, None)[0]
     assert not reusable(folder, "tiny", 1, None)[0]

@@ -43,15 +43,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, uv_grid, uv_to_mm
+from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, smoothstep, uv_grid, uv_to_mm
 
 __all__ = ["EXPRESSIONS", "ACTION_UNITS", "Expression", "expression", "onset_curve", "TakeMotion",
            "au_displacement", "local_frames", "head_pose"]
 
-
-def _smooth(t):
-    t = np.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
 
 
 def _g(x, y, cx, cy, rx, ry):
@@ -68,7 +64,7 @@ def au_displacement(au: int, x, y, L: FaceLayout = DEFAULT_LAYOUT) -> np.ndarray
     y = np.asarray(y, dtype=np.float64)
     ax, sx = np.abs(x), np.sign(x)
     d = np.zeros(x.shape + (3,))
-    forehead_fall = _smooth((L.hairline_y - y) / 30.0) * _smooth((y - (L.eye_y + 4.0)) / 8.0)
+    forehead_fall = smoothstep((L.hairline_y - y) / 30.0) * smoothstep((y - (L.eye_y + 4.0)) / 8.0)
     if au == 1:    # inner brow raiser (frontalis, medial)
         w = _g(ax, y, 14.0, L.brow_y + 6.0, 22.0, 22.0) * forehead_fall
         d[..., 1] = 6.0 * w
@@ -118,10 +114,10 @@ def au_displacement(au: int, x, y, L: FaceLayout = DEFAULT_LAYOUT) -> np.ndarray
     elif au in (25, 26):  # lips part / jaw drop: the jaw swings down (26), or the lips part (25)
         amp = 12.0 if au == 26 else 3.0
         # the lips separate along the mouth line; beside the mouth the skin stretches smoothly
-        inside = _smooth((L.mouth_rx + 1.0 - ax) / 5.0)
+        inside = smoothstep((L.mouth_rx + 1.0 - ax) / 5.0)
         width = 1.2 * inside + 22.0 * (1.0 - inside)
-        below = _smooth((L.mouth_y - y) / width + 0.5)
-        side = _smooth((80.0 - ax) / 35.0)               # fading toward the jaw's hinge
+        below = smoothstep((L.mouth_y - y) / width + 0.5)
+        side = smoothstep((80.0 - ax) / 35.0)               # fading toward the jaw's hinge
         d[..., 1] = -amp * below * side
         d[..., 2] = -0.25 * amp * below * side
         if au == 25:
@@ -172,7 +168,7 @@ def expression(name: str) -> Expression:
 def onset_curve(t, duration: float, start: float = 0.15, apex: float = 0.55) -> np.ndarray:
     """Expression intensity in [0, 1]: 0 until ``start``·duration, smooth rise, 1 from ``apex``."""
     s = (np.asarray(t, dtype=np.float64) / duration - start) / (apex - start)
-    return _smooth(s)
+    return smoothstep(s)
 
 
 def local_frames(mesh_uv: np.ndarray, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:

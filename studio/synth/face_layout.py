@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["UV_SPAN_MM", "Y_OFFSET_MM", "FaceLayout", "DEFAULT_LAYOUT", "uv_grid", "uv_to_mm",
-           "mm_to_uv", "REGION_NAMES"]
+           "mm_to_uv", "REGION_NAMES", "smoothstep"]
 
 #: Millimetres of skin per UV unit (both directions at the reference radius).
 UV_SPAN_MM = 225.0
@@ -57,7 +57,8 @@ def mm_to_uv(x, y) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(x) / UV_SPAN_MM + 0.5, (np.asarray(y) - Y_OFFSET_MM) / UV_SPAN_MM
 
 
-def _smoothstep(t):
+def smoothstep(t):
+    """Hermite smoothstep of t clipped to [0, 1]: 0 → 0, 1 → 1, zero slope at both ends."""
     t = np.clip(t, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 
@@ -65,7 +66,7 @@ def _smoothstep(t):
 def _ellipse(x, y, cx, cy, rx, ry, soft=0.35):
     """Soft ellipse mask: 1 inside, 0 outside, a smooth edge of relative width ``soft``."""
     d = np.sqrt(((x - cx) / rx) ** 2 + ((y - cy) / ry) ** 2)
-    return _smoothstep((1.0 + soft / 2 - d) / soft)
+    return smoothstep((1.0 + soft / 2 - d) / soft)
 
 
 @dataclass(frozen=True)
@@ -119,16 +120,16 @@ class FaceLayout:
         t = (ax - (self.brow_x - self.brow_rx)) / (2 * self.brow_rx)
         arch = self.brow_y + 3.0 * np.sin(np.clip(t, 0, 1) * np.pi) - 2.0 * t
         thick = self.brow_ry * (1.2 - 0.5 * np.clip(t, 0, 1))
-        brows = (_smoothstep((1.0 - np.abs(y - arch) / thick) / 0.4)
-                 * _smoothstep(t / 0.08) * _smoothstep((1.0 - t) / 0.15))
-        forehead = (_smoothstep((y - (self.brow_y + 6.0)) / 10.0)
-                    * _smoothstep((self.hairline_y - y) / 12.0)
-                    * _smoothstep((58.0 - ax) / 15.0))
+        brows = (smoothstep((1.0 - np.abs(y - arch) / thick) / 0.4)
+                 * smoothstep(t / 0.08) * smoothstep((1.0 - t) / 0.15))
+        forehead = (smoothstep((y - (self.brow_y + 6.0)) / 10.0)
+                    * smoothstep((self.hairline_y - y) / 12.0)
+                    * smoothstep((58.0 - ax) / 15.0))
         # nose: the bridge widens from the root to the alae, plus the tip and the alar wings
         s = np.clip((self.nose_root_y - y) / (self.nose_root_y - self.nose_tip_y), 0.0, 1.0)
         half_w = 7.0 + (self.nose_width - 7.0) * s ** 2
-        bridge = (_smoothstep((half_w - ax) / 4.0) * _smoothstep((self.nose_root_y + 4.0 - y) / 6.0)
-                  * _smoothstep((y - (self.nose_tip_y - 6.0)) / 4.0))
+        bridge = (smoothstep((half_w - ax) / 4.0) * smoothstep((self.nose_root_y + 4.0 - y) / 6.0)
+                  * smoothstep((y - (self.nose_tip_y - 6.0)) / 4.0))
         tip = _ellipse(x, y, 0.0, self.nose_tip_y, 11.0, 9.0, soft=0.5)
         alae = _ellipse(ax, y, self.nose_width - 4.0, self.nose_tip_y + 3.0, 7.0, 6.0, soft=0.5)
         nose = np.maximum(np.maximum(bridge, tip), alae)
@@ -141,11 +142,11 @@ class FaceLayout:
         up_h = self.upper_lip_ry * taper + bow * taper
         lo_h = self.lower_lip_ry * taper
         dy = y - self.mouth_y
-        upper = _smoothstep((up_h - dy) / 1.5) * _smoothstep((dy + 0.6) / 0.6)
-        lower = _smoothstep((lo_h + dy) / 1.5) * _smoothstep((0.6 - dy) / 0.6)
-        lips = np.maximum(upper, lower) * _smoothstep((1.0 - tx) / 0.06)
+        upper = smoothstep((up_h - dy) / 1.5) * smoothstep((dy + 0.6) / 0.6)
+        lower = smoothstep((lo_h + dy) / 1.5) * smoothstep((0.6 - dy) / 0.6)
+        lips = np.maximum(upper, lower) * smoothstep((1.0 - tx) / 0.06)
         chin = _ellipse(x, y, 0.0, self.chin_y + 12.0, 24.0, 16.0, soft=0.8)
-        t_zone = np.maximum(np.maximum(forehead * _smoothstep((40.0 - ax) / 25.0), nose), chin * 0.8)
+        t_zone = np.maximum(np.maximum(forehead * smoothstep((40.0 - ax) / 25.0), nose), chin * 0.8)
         skin = 1.0 - eyes
         out = {"face": face, "forehead": forehead, "brows": brows, "eyes": eyes, "eyelids": eyelids,
                "under_eyes": under * (1.0 - eyes) * (1.0 - eyelids), "nose": nose, "nostrils": nostrils, "cheeks": cheeks,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, uv_to_mm
+from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, smoothstep, uv_to_mm
 
 __all__ = ["FaceMesh", "make_face_mesh", "vertex_normals", "REFERENCE_RADIUS_MM"]
 
@@ -75,10 +75,6 @@ def _bump(x, y, cx, cy, rx, ry, power=2.0):
     return np.exp(-np.power(d2, power / 2.0))
 
 
-def _smooth(t):
-    t = np.clip(t, 0.0, 1.0)
-    return t * t * (3 - 2 * t)
-
 
 #: Centre height (mm) and radii of the egg-shaped base head (a superellipsoid patch).
 HEAD_CENTRE_Y = -15.0
@@ -91,8 +87,8 @@ def head_profile(y) -> tuple[np.ndarray, np.ndarray]:
     """Half-width ``a`` (mm) of the head at face height y, and the vertical angle φ (rad)."""
     y = np.asarray(y, dtype=np.float64)
     # 74 at the temples and cheekbones, the jaw narrowing toward the chin, the skull rounding
-    a = 75.0 - 5.0 * _smooth((-y - 10.0) / 60.0) - 14.0 * _smooth((-y - 70.0) / 45.0) \
-        - 4.0 * _smooth((y - 50.0) / 40.0)
+    a = 75.0 - 5.0 * smoothstep((-y - 10.0) / 60.0) - 14.0 * smoothstep((-y - 70.0) / 45.0) \
+        - 4.0 * smoothstep((y - 50.0) / 40.0)
     phi = (y - HEAD_CENTRE_Y) / VERTICAL_RADIUS
     return a, phi
 
@@ -125,8 +121,8 @@ def _features(x, y, L: FaceLayout) -> np.ndarray:
     s = np.clip((L.nose_root_y - y) / (L.nose_root_y - L.nose_tip_y), 0.0, 1.2)
     ridge_h = 5.0 + 17.0 * np.power(np.clip(s, 0, 1), 1.3)
     ridge_w = 6.0 + 6.0 * np.clip(s, 0, 1)
-    below_tip = _smooth((y - (L.nose_tip_y - 9.0)) / 9.0)  # 0 under the tip, 1 above it
-    above_root = _smooth((L.nose_root_y + 8.0 - y) / 10.0)
+    below_tip = smoothstep((y - (L.nose_tip_y - 9.0)) / 9.0)  # 0 under the tip, 1 above it
+    above_root = smoothstep((L.nose_root_y + 8.0 - y) / 10.0)
     d += ridge_h * np.exp(-(x / ridge_w) ** 2) * below_tip * above_root
     d += 6.0 * _bump(ax, y, L.nose_width - 5.0, L.nose_tip_y + 2.0, 7.0, 6.5)
     d += 4.0 * _bump(x, y, 0.0, L.nose_tip_y, 8.0, 7.0)
@@ -136,13 +132,13 @@ def _features(x, y, L: FaceLayout) -> np.ndarray:
     d += 6.0 * _bump(ax, y, L.cheek_x + 4.0, -18.0, 24.0, 16.0)
     d -= 3.0 * _bump(ax, y, L.cheek_x + 10.0, -62.0, 18.0, 20.0)
     fold = np.exp(-((ax - (L.nose_width + 4.0 + 0.45 * (L.nose_tip_y - y))) / 3.5) ** 2) \
-        * _smooth((L.nose_tip_y + 2.0 - y) / 6.0) * _smooth((y - (L.mouth_y - 6.0)) / 8.0)
+        * smoothstep((L.nose_tip_y + 2.0 - y) / 6.0) * smoothstep((y - (L.mouth_y - 6.0)) / 8.0)
     d -= 1.8 * fold
     # philtrum and lips; the mouth line
     d += 3.0 * _bump(x, y, 0.0, (L.nose_tip_y + L.mouth_y) / 2.0 - 3.0, 14.0, 9.0)
     d += 5.0 * _bump(x, y, 0.0, L.mouth_y + L.upper_lip_ry * 0.55, L.mouth_rx * 0.85, L.upper_lip_ry * 0.8)
     d += 4.5 * _bump(x, y, 0.0, L.mouth_y - L.lower_lip_ry * 0.5, L.mouth_rx * 0.8, L.lower_lip_ry * 0.75)
-    d -= 1.5 * np.exp(-((y - L.mouth_y) / 1.2) ** 2) * _smooth((L.mouth_rx + 3.0 - ax) / 6.0)
+    d -= 1.5 * np.exp(-((y - L.mouth_y) / 1.2) ** 2) * smoothstep((L.mouth_rx + 3.0 - ax) / 6.0)
     d -= 1.5 * _bump(ax, y, L.mouth_rx + 2.0, L.mouth_y, 3.5, 3.5)  # mouth corners
     # chin and the mentolabial sulcus
     d += 7.0 * _bump(x, y, 0.0, L.chin_y + 12.0, 20.0, 15.0)

@@ -34,7 +34,7 @@ Maps, units and ranges (float32, (size, size)):
 ``regions``
     Soft masks in [0, 1] named in :data:`~studio.synth.face_layout.REGION_NAMES`.
 
-Deterministic for ``(seed, parameters)``; vectorised numpy/scipy (1024² in ≈ 0.3 s).
+Deterministic for ``(seed, parameters)``; vectorised numpy/scipy (1024² in ≈ 0.45 s on one core).
 """
 
 from __future__ import annotations

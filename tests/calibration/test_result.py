@@ -1,4 +1,4 @@
-"""The stored calibration: JSON round trip, validation, thresholds."""
+"""The stored calibration: JSON round trip, validation, thresholds, the session store."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from studio.calibration import store
 from studio.calibration.result import CameraCalibration, PatchTable, Review, Thresholds, badge
 from studio.core.spectra import WAVELENGTHS
 
@@ -59,3 +60,42 @@ def test_thresholds_give_badges():
                                                                         "tone_rms": "pass"}
     assert badge(float("nan"), 1, 2) == "fail" and badge(3, 1, 2) == "fail" and badge(1, 1, 2) == "pass"
     assert Thresholds.from_dict(json.loads(json.dumps(t.to_dict()))) == t
+
+
+def _session(tmp_path):
+    from studio.session import Manifest, Session
+    from tests.session.conftest import make_rig
+    return Session.create(tmp_path / "s", Manifest("t", make_rig()))
+
+
+def test_store_keeps_each_camera_apart_and_records_artifacts(tmp_path):
+    s = _session(tmp_path)
+    cal1, cal2 = _calibration(), _calibration()
+    cal2.camera = "cam2"
+    store.save_calibration(s, cal1)
+    store.save_calibration(s.root, cal2)
+    assert sorted(store.load_calibrations(s.root)) == ["cam1", "cam2"]
+    assert {a.name for a in type(s).open(s.root).manifest.artifacts} == {"radiometric-cam1", "radiometric-cam2"}
+    store.set_review(s.root, "cam2", "rejected", "sam", "chart too dark")
+    assert store.load_calibration(s.root, "cam2").review.note == "chart too dark"
+    assert store.load_calibration(s.root, "cam1").review.status == "accepted"   # untouched
+    with pytest.raises(FileNotFoundError, match="cam3 has no radiometric calibration"):
+        store.load_calibration(s.root, "cam3")
+    (s.root / store.calibration_path("cam1")).write_text("{ half a file")
+    with pytest.raises(store.CalibrationStoreError, match="cam1.json: unreadable"):
+        store.load_calibrations(s.root)
+
+
+def test_manual_corners_and_thresholds_round_trip(tmp_path):
+    s = _session(tmp_path)
+    assert store.manual_corners(s) == {} and store.load_thresholds(s) == Thresholds()
+    c = [[1, 2], [30, 2], [30, 20], [1, 20]]
+    store.save_manual_corners(s, "cam2", "sg140", c)
+    np.testing.assert_array_equal(store.manual_corners(s.root)["cam2"]["sg140"], c)
+    with pytest.raises(ValueError, match="4 finite"):
+        store.save_manual_corners(s, "cam2", "sg140", c[:3])
+    store.save_manual_corners(s, "cam2", "sg140", None)
+    assert store.manual_corners(s) == {}
+    t = Thresholds(tone_rms=(0.005, 0.01))
+    store.save_thresholds(s, t)
+    assert store.load_thresholds(s.root) == t

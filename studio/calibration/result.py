@@ -8,15 +8,16 @@ judge it without re-running anything:
 - the spectral response ``curves`` (33, 3) on :data:`studio.core.spectra.WAVELENGTHS` (400–720 nm,
   10 nm), in linear white-balanced camera value per unit spectral radiance of the multispectral
   capture's relative scale, with a per-band 1σ ``uncertainty``;
-- the tone curve (code value in [0, 1] → linear value, a :class:`studio.session.transfer.ToneCurve`
-  dictionary) with the samples it was fitted to;
+- the tone curve (code value in [0, 1] → linear value per channel, a
+  :class:`studio.core.tone_curve.ToneFit` dictionary) with the samples it was fitted to;
 - the patch table: for every chart patch its code value, linear observed value, the model's
   prediction (fitted and held-out), residuals, ΔE2000 and a flag; excluded patches stay in the
   table (flag ``excluded``) so the supervisor can bring them back;
 - chart detections (corners per chart, ``mcc`` or ``manual``), summary statistics, the baselines'
   statistics, provenance (inputs, versions, parameters) and the supervisor's review decision.
 
-Patch flags: ``ok`` (used), ``saturated`` / ``dark`` (left out by the measurement), ``excluded``
+Patch flags: ``ok`` (used), ``saturated`` / ``dark`` / ``outside`` (left out by the measurement:
+clipped, too dark to trust, or partly outside the image), ``excluded``
 (left out by the supervisor), ``outlier`` (used, but its residual is beyond the threshold).
 """
 
@@ -32,7 +33,7 @@ __all__ = ["CameraCalibration", "PatchTable", "Review", "Thresholds", "badge", "
 
 #: Format tag of the stored JSON; bump ``version`` on an incompatible change.
 SCHEMA = {"format": "six-primary-studio/radiometric-calibration", "version": 1}
-PATCH_FLAGS = ("ok", "saturated", "dark", "excluded", "outlier")
+PATCH_FLAGS = ("ok", "saturated", "dark", "outside", "excluded", "outlier")
 
 
 def _arr(x, shape_tail: tuple[int, ...] = (), dtype=float) -> np.ndarray:
@@ -135,7 +136,7 @@ class CameraCalibration:
     uncertainty: np.ndarray                       # (33, 3) 1σ
     alpha: float                                  # regularisation weight the fit used
     method: str                                   # estimator name (studio.core.radiometric)
-    tone: dict[str, Any]                          # ToneCurve.to_dict()
+    tone: dict[str, Any]                          # ToneFit.to_dict()
     tone_samples: dict[str, list]                 # {"code": (N,3), "linear": (N,3)} fitted points
     patches: PatchTable
     detections: dict[str, dict[str, Any]]         # chart name → ChartDetection.to_dict()
@@ -154,9 +155,10 @@ class CameraCalibration:
                              f"match {len(self.wavelengths)} wavelengths")
 
     def tone_curve(self):
-        """The fitted tone curve as a :class:`studio.session.transfer.ToneCurve`."""
-        from studio.session.transfer import ToneCurve
-        return ToneCurve.from_dict(self.tone)
+        """The fitted tone curves as a :class:`studio.core.tone_curve.ToneFit` (``decode`` and
+        ``encode`` act on (..., 3) arrays, one curve per channel)."""
+        from studio.core.tone_curve import ToneFit
+        return ToneFit.from_dict(self.tone)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dictionary (lists, floats, strings)."""

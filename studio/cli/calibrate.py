@@ -1,0 +1,113 @@
+"""``studio calibrate``: calibrate a session's cameras, and record a supervisor's review.
+
+Examples::
+
+    studio calibrate radiometric shoot/session                 # every camera, progress bar, table
+    studio calibrate radiometric shoot/session --camera cam3   # one camera (others untouched)
+    studio calibrate radiometric shoot/session --json          # the summary as JSON
+    studio calibrate review shoot/session cam3 --accept --reviewer sam --note "chart re-lit"
+
+Exit code 0 when every asked camera was calibrated, 1 when some failed (their errors are
+printed; their previous calibrations are kept), 2 on a usage or input error.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from studio.cli import CliError
+
+COLUMNS = [("camera", "camera", "{}"), ("patches", "patches", "{}"),
+           ("heldout_median_de", "ΔE00 med (held out)", "{:.2f}"), ("heldout_p95_de", "ΔE00 p95", "{:.2f}"),
+           ("tone_rms", "tone RMS", "{:.4f}"), ("response_uncertainty", "σ/peak", "{:.3f}")]
+
+
+def _table(rows: list[dict], thresholds) -> str:
+    """Plain-text summary table with pass/warn/fail per check (the supervisor's thresholds)."""
+    head = [title for _, title, _ in COLUMNS] + ["checks"]
+    lines = []
+    for r in rows:
+        if r["status"] != "calibrated":
+            lines.append([r["camera"]] + ["—"] * (len(COLUMNS) - 1) + [f"FAILED: {r['error']}"])
+            continue
+        badges = thresholds.checks(r)
+        worst = "fail" if "fail" in badges.values() else ("warn" if "warn" in badges.values() else "pass")
+        lines.append([fmt.format(r[key]) if key in r else "—" for key, _, fmt in COLUMNS] + [worst.upper()])
+    widths = [max(len(h), *(len(x[i]) for x in lines)) if lines else len(h) for i, h in enumerate(head)]
+    out = ["  ".join(h.ljust(w) for h, w in zip(head, widths))]
+    out += ["  ".join(x.ljust(w) for x, w in zip(line, widths)) for line in lines]
+    return "\n".join(out)
+
+
+def run_radiometric(args) -> int:
+    from studio.calibration import store
+    from studio.calibration.errors import CalibrationInputError
+    from studio.calibration.pipeline import CalibrationOptions, calibrate_session
+    from studio.cli.progress import run_with_progress
+    from studio.session import Session, SessionError
+
+    try:
+        session = Session.open(args.session)
+        thresholds = store.load_thresholds(session)
+    except (SessionError, FileNotFoundError, store.CalibrationStoreError) as exc:
+        raise CliError(str(exc)) from None
+    options = CalibrationOptions(frames=args.frames, method=args.method, thresholds=thresholds,
+                                 **({"charts": tuple(args.chart)} if args.chart else {}))
+    try:
+        run = run_with_progress(calibrate_session, session, args.camera or None, options,
+                                desc="calibrate radiometric", quiet=args.quiet)
+    except CalibrationInputError as exc:
+        raise CliError(str(exc)) from None
+    rows = run.summary_rows()
+    if args.json:
+        json.dump({"session": str(session.root), "seconds": round(run.seconds, 2), "cameras": rows,
+                   "baselines": {c: cal.baselines for c, cal in run.calibrations.items()}},
+                  sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(_table(rows, thresholds))
+        print(f"{len(run.calibrations)} camera(s) calibrated in {run.seconds:.1f} s; stored in "
+              f"{session.root / store.FOLDER}")
+    for cam, err in run.errors.items():
+        print(f"studio calibrate: {cam}: {err}", file=sys.stderr)
+    return 1 if run.errors else 0
+
+
+def run_review(args) -> int:
+    from studio.calibration import store
+
+    if args.accept == args.reject:
+        raise CliError("give exactly one of --accept or --reject")
+    try:
+        cal = store.set_review(args.session, args.camera, "accepted" if args.accept else "rejected",
+                               args.reviewer, args.note)
+    except (FileNotFoundError, store.CalibrationStoreError, KeyError) as exc:
+        raise CliError(str(exc).strip("'\"")) from None
+    print(json.dumps({"camera": cal.camera, **vars(cal.review)}))
+    return 0
+
+
+def register(sub) -> None:
+    from studio.core.radiometric import METHODS
+
+    p = sub.add_parser("calibrate", help="radiometric calibration of a session's cameras",
+                       description=__doc__.split("\n\n")[0])
+    kinds = p.add_subparsers(dest="kind", metavar="KIND")
+    r = kinds.add_parser("radiometric", help="tone curves and spectral responses from the chart footage")
+    r.add_argument("session", help="session folder (or its session.json)")
+    r.add_argument("--camera", action="append", help="camera id (repeat; default: every camera)")
+    r.add_argument("--chart", action="append", help="chart to use (repeat; default: every chart filmed)")
+    r.add_argument("--frames", type=int, help="chart frames averaged per camera (default: all)")
+    r.add_argument("--method", choices=METHODS, default="prior", help="response estimator (default prior)")
+    r.add_argument("--json", action="store_true", help="print the summary as JSON")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=run_radiometric)
+    v = kinds.add_parser("review", help="accept or reject a camera's calibration")
+    v.add_argument("session")
+    v.add_argument("camera")
+    v.add_argument("--accept", action="store_true")
+    v.add_argument("--reject", action="store_true")
+    v.add_argument("--reviewer", default="", help="who decided")
+    v.add_argument("--note", default="", help="why")
+    v.set_defaults(func=run_review)

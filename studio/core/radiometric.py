@@ -59,7 +59,7 @@ __all__ = ["ResponseEstimate", "estimate_response", "METHODS", "relative_full_sc
 METHODS = ("prior", "smooth", "tikhonov", "pinv")
 #: Dimensionless weight grids searched by cross-validation.
 ALPHA_GRID = np.logspace(-7, 1, 17)
-BETA_GRID = np.concatenate([[0.0], np.logspace(-4, 2, 7)])
+BETA_GRID = np.logspace(-4, 2, 7)   # > 0: "prior" always uses the prior ("smooth" is β = 0)
 
 
 @dataclass

@@ -338,10 +338,6 @@ def calibrate_camera_response(radiance, codes, neutral, white, *, transmittance=
     history, lin, it = [], tone.decode(v), 0
     for it in range(1, max_iter + 1):
         est = estimate_response(a, lin, transmittance=transmittance, **opts)
-        # the weights chosen in the first round are kept while the curve settles (the final
-        # estimate chooses them again): the cross-validation is most of a round's cost
-        opts.setdefault("alpha", est.alpha)
-        opts.setdefault("beta", est.beta)
         curves = est.curves / (wht @ est.curves)[None, :]      # white diffuser → 1
         targets = a @ curves
         tone = fit_tone(v, targets, model="gamma", folds=0)

@@ -51,6 +51,7 @@ __all__ = ["ChannelTone", "ToneFit", "fit_tone_channel", "fit_tone", "gamma_enco
 TONE_MODELS = ("auto", "gamma", "monotone")
 TABLE_SIZE = 1024          # samples of a fitted ToneCurve table on camera-linear [0, 1]
 KNEE_MIN_CODE = 0.8        # the knee is fitted only when the chart reaches codes above this
+SPLINE_SMOOTHING = 1e-4    # roughness weight of the monotone spline (per sample, code² units)
 
 
 # ---------------------------------------------------------------- parametric (generalised BT.709)
@@ -117,13 +118,20 @@ def _spline_basis(rho: np.ndarray, top: float, n_coef: int) -> tuple[np.ndarray,
     return BSpline.design_matrix(x, knots, 3).toarray(), knots
 
 
-def _fit_monotone(rho: np.ndarray, code: np.ndarray, top: float, smoothing: float = 1e-4) -> dict:
+def _fit_monotone(rho: np.ndarray, code: np.ndarray, top: float, gamma_params: dict,
+                  smoothing: float = SPLINE_SMOOTHING) -> dict:
+    """Monotone cubic B-spline of code on ρ; the roughness penalty acts on its deviation from the
+    gamma fit (``gamma_params``), so where samples are few — the chart's ends — it follows the
+    parametric shape instead of bending freely (the parametric model spans the penalty's null space)."""
     n_coef = int(np.clip(len(rho) // 4, 5, 10))
     b, knots = _spline_basis(rho, top, n_coef)
+    dense = np.linspace(0.0, top, 8 * n_coef)
+    c_gamma = np.linalg.lstsq(_spline_basis(dense, top, n_coef)[0], gamma_encode(dense, gamma_params), rcond=None)[0]
     lower = np.tril(np.ones((n_coef, n_coef)))          # c = L z, z = (c0, δ1 … δn), δ ≥ 0
     d2 = np.diff(np.eye(n_coef), 2, axis=0)
-    a = np.vstack([b @ lower, np.sqrt(smoothing * len(rho)) * d2 @ lower])
-    y = np.concatenate([code, np.zeros(n_coef - 2)])
+    root = np.sqrt(smoothing * len(rho))
+    a = np.vstack([b @ lower, root * d2 @ lower])
+    y = np.concatenate([code, root * d2 @ c_gamma])
     z = lsq_linear(a, y, bounds=(np.r_[0.0, np.zeros(n_coef - 1)], np.r_[1.0, np.full(n_coef - 1, np.inf)])).x
     return {"knots": knots.tolist(), "coef": (lower @ z).tolist(), "top": float(top)}
 
@@ -218,7 +226,7 @@ def fit_tone_channel(code, rho, *, model: str = "auto", knee: bool | None = None
         if key not in gamma_fits:  # the monotone model extrapolates with the gamma fit of the same data
             gamma_fits[key] = _fit_gamma(rr, vv, knee)
         g = gamma_fits[key]
-        return (g, None) if m == "gamma" else (g, _fit_monotone(rr, vv, top))
+        return (g, None) if m == "gamma" else (g, _fit_monotone(rr, vv, top, g))
 
     def decode_fn(m, g, s):
         enc = (lambda x: gamma_encode(x, g)) if m == "gamma" else (lambda x: _monotone_encode(x, s, g))

@@ -63,8 +63,8 @@ def test_rig_tone_curves_recovered_within_1_percent(rig_setup, calibrated):
     rig, *_ = rig_setup
     for cam in rig.cameras:
         codes, res = calibrated[cam.id]
-        v = np.linspace(codes.min(), codes.max(), 300)                  # the range the chart covers
         for c, ch in enumerate(res.tone.channels):
+            v = np.linspace(codes[:, c].min(), codes[:, c].max(), 300)    # the range the chart covers
             truth = cam.tone.decode(v) / cam.gains[c]
             assert np.max(np.abs(ch.decode(v) - truth)) < 0.01, (cam.id, c, ch.model)
         # the decoded patches are the pixel-convention values, close to what the camera saw

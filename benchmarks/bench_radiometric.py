@@ -19,7 +19,10 @@ Definitions:
   fit that did not see it (10-fold), both taken to XYZ by the 3 × 3 matrix that maps the captured
   values to the patches' true XYZ (CIE 1931 2°, under the light), then L*a*b* relative to the white
   diffuser (``studio.core.radiometric.reprojection_delta_e``). The noise floor is the same ΔE
-  between the captured values and the noise-free truth: no estimate can be expected to go below it;
+  between the captured values and the noise-free truth: no estimate can be expected to go below it.
+  "vs truth": the held-out prediction against the noise-free value instead (the model's error
+  alone; benchmark only, it needs the ground truth). On filtered cameras the 3 × 3 matrix from
+  band-passed RGB to XYZ is ill-conditioned and amplifies every error: their ΔE is reported apart;
 * tone-curve error — per camera and channel, the max (and RMS) over the codes the chart gave that
   channel of |decoded − true| pixel value, in units of the white diffuser (pixel convention:
   white = 1); statistics over cameras × channels.
@@ -70,8 +73,12 @@ def _stats(values) -> dict:
 
 
 def rig_benchmark(seeds: list[int]) -> dict:
-    out = {m: {"raw": {"rmse": [], "de": {"clear": [], "filtered": []}},
-               "noraw": {"rmse": [], "de": {"clear": [], "filtered": []}, "tone": [], "tone_rms": []}} for m in METHODS}
+    def de_lists():
+        return {"clear": [], "filtered": []}
+
+    out = {m: {"raw": {"rmse": [], "de": de_lists(), "de_truth": de_lists()},
+               "noraw": {"rmse": [], "de": de_lists(), "de_truth": de_lists(), "tone": [], "tone_rms": []}}
+           for m in METHODS}
     floor = {"clear": [], "filtered": []}
     for seed in seeds:
         rig = make_rig_layout(320, 240, seed=seed)
@@ -91,10 +98,14 @@ def rig_benchmark(seeds: list[int]) -> dict:
                 raw = estimate_response(radiance, lin, method=m, transmittance=t)
                 out[m]["raw"]["rmse"].append(relative_full_scale_rmse(raw.curves, cam.response, light))
                 out[m]["raw"]["de"][kind].append(reprojection_delta_e(lin, raw.heldout, radiance, light))
+                out[m]["raw"]["de_truth"][kind].append(reprojection_delta_e(cam.gains * rho, raw.heldout,
+                                                                            radiance, light))
                 res = calibrate_camera_response(radiance, codes, neutral, light, transmittance=t, method=m)
                 out[m]["noraw"]["rmse"].append(relative_full_scale_rmse(res.response.curves, cam.response, light))
                 out[m]["noraw"]["de"][kind].append(reprojection_delta_e(res.linear, res.response.heldout,
                                                                         radiance, light))
+                out[m]["noraw"]["de_truth"][kind].append(reprojection_delta_e(rho, res.response.heldout,
+                                                                              radiance, light))
                 err = np.abs(res.tone.decode(v) - true_decode)
                 out[m]["noraw"]["tone"].append(err.max(axis=0))
                 out[m]["noraw"]["tone_rms"].append(np.sqrt(np.mean(err ** 2, axis=0)))
@@ -106,7 +117,8 @@ def rig_benchmark(seeds: list[int]) -> dict:
             r = out[m][mode]
             s[mode] = {"response_rmse": _stats(np.array(r["rmse"]).mean(axis=1)) | {
                            "mean_over_channels_and_cameras": float(np.mean(r["rmse"]))},
-                       "heldout_delta_e2000": {k: _stats(v) for k, v in r["de"].items()}}
+                       "heldout_delta_e2000": {k: _stats(v) for k, v in r["de"].items()},
+                       "heldout_delta_e2000_vs_truth": {k: _stats(v) for k, v in r["de_truth"].items()}}
             if mode == "noraw":
                 s[mode]["tone_max_abs_error"] = _stats(r["tone"])
                 s[mode]["tone_rms_error"] = _stats(r["tone_rms"])
@@ -158,15 +170,18 @@ def main() -> None:
                "measured_cameras": measured_cameras_benchmark()}
     rig = results["rig"]
     print(f"{rig['cameras']} virtual cameras, 164 patches, {NOISE:.0%} patch noise")
-    print(f"{'method':9s} {'RAW rmse':>9s} {'noRAW rmse':>11s} {'ΔE clear med/p95':>17s} "
-          f"{'ΔE filt med/p95':>16s} {'tone max':>9s}")
+    print("no-RAW ΔE2000 held-out, median/p95: vs captured (vs noise-free truth)")
+    print(f"{'method':9s} {'RAW rmse':>9s} {'noRAW rmse':>11s} {'ΔE clear':>20s} {'ΔE filtered':>20s} "
+          f"{'tone max/p95':>13s}")
     for m in METHODS:
         raw, nr = rig[m]["raw"], rig[m]["noraw"]
-        de_c, de_f = nr["heldout_delta_e2000"]["clear"], nr["heldout_delta_e2000"]["filtered"]
+        de, dt = nr["heldout_delta_e2000"], nr["heldout_delta_e2000_vs_truth"]
+        cols = [f"{de[k]['median']:.2f}/{de[k]['p95']:.2f} ({dt[k]['median']:.2f}/{dt[k]['p95']:.2f})"
+                for k in ("clear", "filtered")]
+        tone = nr["tone_max_abs_error"]
         print(f"{m:9s} {raw['response_rmse']['mean_over_channels_and_cameras']:9.2%} "
-              f"{nr['response_rmse']['mean_over_channels_and_cameras']:11.2%} "
-              f"{de_c['median']:8.2f}/{de_c['p95']:5.2f}   {de_f['median']:7.2f}/{de_f['p95']:5.2f}  "
-              f"{nr['tone_max_abs_error']['max']:8.2%}")
+              f"{nr['response_rmse']['mean_over_channels_and_cameras']:11.2%} {cols[0]:>20s} {cols[1]:>20s} "
+              f"{tone['max']:6.2%}/{tone['p95']:.2%}")
     fl = rig["noise_floor_delta_e"]
     print(f"noise floor ΔE (captured vs noise-free): clear {fl['clear']['median']:.2f}/{fl['clear']['p95']:.2f}, "
           f"filtered {fl['filtered']['median']:.2f}/{fl['filtered']['p95']:.2f}")

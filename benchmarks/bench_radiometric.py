@@ -44,7 +44,7 @@ from _common import best_of, save
 from studio.core import library
 from studio.core.radiometric import METHODS, estimate_response, relative_full_scale_rmse, reprojection_delta_e
 from studio.core.response_prior import known_camera_responses
-from studio.core.tone_curve import calibrate_camera_response
+from studio.core.tone_curve import calibrate_camera_response, neutral_mask
 from studio.synth.cameras import make_rig_layout
 from studio.synth.charts import chart
 
@@ -54,7 +54,7 @@ CODE_NOISE = 0.3 / 255
 
 def chart_radiance(light: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     refl = np.vstack([chart("colorchecker24").spectra, chart("sg140").spectra])
-    neutral = refl.std(axis=1) / refl.mean(axis=1) < 0.05
+    neutral = neutral_mask(refl)
     return refl * light[None, :], neutral
 
 

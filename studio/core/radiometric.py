@@ -158,7 +158,10 @@ def estimate_response(radiance, observed, *, method: str = "prior", weights="rel
         known cameras except ``prior_exclude`` (leave a camera under test out of its prior).
     folds : folds of the held-out refits that give ``heldout`` (≥ J means leave-one-out).
     heldout : compute the constrained held-out predictions (costs ``folds`` refits per channel);
-        if False, ``heldout`` holds the unconstrained closed-form LOO predictions.
+        if False — and always for "pinv" and "tikhonov", whose closed form is then exact —
+        ``heldout`` holds the unconstrained closed-form leave-one-out predictions.
+
+    Returns a :class:`ResponseEstimate`.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")

@@ -45,7 +45,7 @@ from studio.core.radiometric import ResponseEstimate, estimate_response
 from studio.core.spectra import check_spectral
 from studio.session.transfer import ToneCurve
 
-__all__ = ["ChannelTone", "ToneFit", "fit_tone_channel", "fit_tone", "gamma_encode",
+__all__ = ["ChannelTone", "ToneFit", "fit_tone_channel", "fit_tone", "gamma_encode", "neutral_mask",
            "CameraResponseCalibration", "calibrate_camera_response", "TONE_MODELS"]
 
 TONE_MODELS = ("auto", "gamma", "monotone")
@@ -99,7 +99,7 @@ def _fit_gamma(rho: np.ndarray, code: np.ndarray, knee: bool) -> dict:
         hi += [0.999, 5.0]
 
     def params(u):
-        d = dict(zip(names, u))
+        d = dict(zip(names, u, strict=True))
         d["gain"] = float(np.exp(d.pop("log_gain")))
         return d
 
@@ -310,6 +310,17 @@ class CameraResponseCalibration:
     history: list
 
 
+def neutral_mask(reflectance, max_flatness: float = 0.05) -> np.ndarray:
+    """(J,) bool: patches whose reflectance (J, 33) is spectrally flat — standard deviation over the
+    bands below ``max_flatness`` × its mean — so that they read their reflectance in every channel
+    whatever the camera's response. On the ColorChecker 24 (Ohta spectra) the greys from neutral
+    6.5 to black are 0.026–0.037, while white (0.10) and neutral 8 (0.065) fall toward the blue and
+    fail, and its colours are ≥ 0.31; on the SG-like 140 set two patches pass. The first tone fit
+    only needs a few; the coloured patches take over in the joint solve."""
+    refl = check_spectral(reflectance, "reflectance", axis=1)
+    return refl.std(axis=1) < max_flatness * np.maximum(refl.mean(axis=1), 1e-12)
+
+
 def _neutral_reflectance(radiance: np.ndarray, white: np.ndarray) -> np.ndarray:
     """Reflectance of (near-)neutral patches: least-squares ratio of their radiance to white's."""
     return radiance @ white / float(white @ white)
@@ -338,6 +349,10 @@ def calibrate_camera_response(radiance, codes, neutral, white, *, transmittance=
     if v.shape != (a.shape[0], 3) or mask.shape != (a.shape[0],):
         raise ValueError(f"codes must be (J, 3) and neutral (J,) for J = {a.shape[0]} patches; got "
                          f"{v.shape} and {mask.shape}")
+    if not np.all(np.isfinite(v)) or v.min() < 0 or v.max() > 1:
+        raise ValueError("codes must be finite and within [0, 1] (leave out unusable patches)")
+    if v.max() >= 254.5 / 255:
+        raise ValueError("codes at 255 are clipped: leave saturated patches out (they only bound the curve)")
     if mask.sum() < 4:
         raise ValueError(f"the tone curve needs at least 4 neutral patches, got {int(mask.sum())}")
     refl = _neutral_reflectance(a[mask], wht)

@@ -14,7 +14,7 @@ import pytest
 from studio.core import library
 from studio.core.radiometric import relative_full_scale_rmse
 from studio.core.tone_curve import (ChannelTone, ToneFit, calibrate_camera_response, fit_tone_channel,
-                                    gamma_encode)
+                                    gamma_encode, neutral_mask)
 from studio.session.transfer import tone_curve
 from studio.synth.cameras import make_rig_layout
 from studio.synth.charts import chart
@@ -26,7 +26,7 @@ def rig_setup():
     light = library.illuminant(rig.illuminant)
     _, trans = library.load_filter(rig.filter_name)
     refl = np.vstack([chart("colorchecker24").spectra, chart("sg140").spectra])
-    neutral = refl.std(axis=1) / refl.mean(axis=1) < 0.05
+    neutral = neutral_mask(refl)
     return rig, light, trans, refl * light[None, :], neutral
 
 
@@ -141,3 +141,17 @@ def test_clear_errors(rig_setup):
         fit_tone_channel(np.linspace(0, 1, 20), np.linspace(0, 1, 20), model="spline")
     with pytest.raises(ValueError, match="at least 12"):
         fit_tone_channel(np.linspace(0.1, 0.9, 8), np.linspace(0.1, 0.9, 8), model="monotone")
+
+
+def test_neutral_mask_and_code_checks(rig_setup):
+    refl = chart("colorchecker24").spectra
+    mask = neutral_mask(refl)
+    assert mask.sum() == 4 and np.all(mask[20:24])        # neutral 6.5 … black; white falls toward blue
+    _, light, _, radiance, neutral = rig_setup
+    codes = np.full((radiance.shape[0], 3), 0.5)
+    codes[0, 0] = 1.0
+    with pytest.raises(ValueError, match="saturated"):
+        calibrate_camera_response(radiance, codes, neutral, light)
+    codes[0, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        calibrate_camera_response(radiance, codes, neutral, light)

@@ -155,3 +155,23 @@ def test_neutral_mask_and_code_checks(rig_setup):
     codes[0, 0] = np.nan
     with pytest.raises(ValueError, match="finite"):
         calibrate_camera_response(radiance, codes, neutral, light)
+
+
+def test_knee_is_fitted_when_the_codes_reach_the_highlights(rig_setup):
+    """Over the full range (an exposure series, or a brighter chart) the virtual camcorder's curve —
+    pedestal, perturbed exponent, highlight knee — and its gain come back."""
+    rig, *_ = rig_setup
+    rng = np.random.default_rng(5)
+    cam = rig.cameras[0]
+    gain = cam.gains[1]
+    x = rng.uniform(0.01, 0.97, 120)                     # camera-linear, up to near clipping
+    code = cam.tone.encode(x) + 0.3 / 255 * rng.standard_normal(x.size)
+    ch = fit_tone_channel(code, x / gain)
+    assert ch.model == "gamma" and "knee" in ch.params["gamma"]
+    v = np.linspace(code.min(), code.max(), 300)
+    truth = cam.tone.decode(v) / gain                     # up to ≈ 2 × white
+    assert np.max(np.abs(ch.decode(v) - truth)) < 0.01
+    assert np.max(np.abs(ch.decode(v) - truth)[truth > 0.1] / truth[truth > 0.1]) < 0.005
+    assert ch.gain == pytest.approx(gain, rel=0.01)
+    no_knee = fit_tone_channel(code, x / gain, knee=False, model="gamma")
+    assert np.max(np.abs(no_knee.decode(v) - cam.tone.decode(v) / gain)) > 0.02

@@ -143,7 +143,7 @@ def _loo(a: np.ndarray, y: np.ndarray, omega: np.ndarray):
 def estimate_response(radiance, observed, *, method: str = "prior", weights="relative",
                       transmittance=None, alpha: float | None = None, beta: float | None = None,
                       basis: ResponseBasis | None = None, prior_exclude=(), folds: int = 10,
-                      heldout: bool = True) -> ResponseEstimate:
+                      heldout: bool = True, rule: str = "1se") -> ResponseEstimate:
     """Estimate a camera's RGB spectral response from chart patches (see the module docstring).
 
     Parameters
@@ -157,6 +157,8 @@ def estimate_response(radiance, observed, *, method: str = "prior", weights="rel
     basis : the prior's basis; default :func:`studio.core.response_prior.response_basis` of all
         known cameras except ``prior_exclude`` (leave a camera under test out of its prior).
     folds : folds of the held-out refits that give ``heldout`` (≥ J means leave-one-out).
+    rule : "1se" (default: the most regularised weights within one standard error of the least
+        LOO error) or "min" (the least LOO error).
     heldout : compute the constrained held-out predictions (costs ``folds`` refits per channel);
         if False — and always for "pinv" and "tikhonov", whose closed form is then exact —
         ``heldout`` holds the unconstrained closed-form leave-one-out predictions.
@@ -208,14 +210,10 @@ def estimate_response(radiance, observed, *, method: str = "prior", weights="rel
         alphas = ALPHA_GRID if alpha is None else [float(alpha)]
         betas = (BETA_GRID if beta is None else [float(beta)]) if method == "prior" else [0.0]
         grid = [(al, be) for al in alphas for be in betas]
-    best, best_score = grid[0], np.inf
+    al, be = grid[0]
     if len(grid) > 1:
-        for al, be in grid:
-            score = sum(float(np.sum(_loo(designs[c], targets[c], penalty(c, scales[c], al, be))[1] ** 2))
-                        for c in range(3))
-            if score < best_score:
-                best, best_score = (al, be), score
-    al, be = best
+        al, be = _choose_weights(grid, lambda c, al_, be_: _loo(designs[c], targets[c],
+                                                                 penalty(c, scales[c], al_, be_)), rule)
 
     curves = np.empty((N_BANDS, 3))
     unc = np.empty((N_BANDS, 3))
@@ -252,6 +250,33 @@ def estimate_response(radiance, observed, *, method: str = "prior", weights="rel
                  "weights": weights if isinstance(weights, str) else "array",
                  "filtered": transmittance is not None,
                  "prior_cameras": list(basis.cameras) if method == "prior" else []})
+
+
+def _choose_weights(grid, loo, rule: str) -> tuple[float, float]:
+    """The (α, β) of ``grid`` with the least leave-one-out error, or — ``rule="1se"`` — the most
+    regularised one (fewest effective degrees of freedom tr H) whose LOO error exceeds the least by
+    less than one standard error of that (per-patch, paired) difference: the one-standard-error
+    rule (Breiman et al. 1984, CART §3.4.3; Hastie, Tibshirani & Friedman, ESL §7.10). Plain LOO
+    occasionally picks a nearly unregularised fit whose error is only noise-level lower (seen:
+    16 % instead of 3 % RMSE on one rig camera)."""
+    per_patch, dofs = [], []
+    for al, be in grid:
+        err, dof = 0.0, 0.0
+        for c in range(3):
+            _, e_loo, _, tr_h, _ = loo(c, al, be)
+            err, dof = err + e_loo ** 2, dof + tr_h
+        per_patch.append(err)
+        dofs.append(dof)
+    scores = [float(e.sum()) for e in per_patch]
+    i = int(np.argmin(scores))
+    if rule == "1se":
+        def within(k):
+            d = per_patch[k] - per_patch[i]
+            return d.sum() <= d.std(ddof=1) * np.sqrt(d.size)
+        i = min((k for k in range(len(grid)) if within(k)), key=lambda k: dofs[k])
+    elif rule != "min":
+        raise ValueError(f"rule must be '1se' or 'min', not {rule!r}")
+    return grid[i]
 
 
 def _nnls_fit(a: np.ndarray, y: np.ndarray, root: np.ndarray) -> np.ndarray:

@@ -126,6 +126,30 @@ def rig_benchmark(seeds: list[int]) -> dict:
     return summary
 
 
+def rig_without_base_camera(seeds: list[int]) -> dict:
+    """The prior method with the rig's base camera (the measured camera every virtual camera is a
+    perturbed copy of) left out of the prior: the honest case for a camera model the prior has
+    never seen."""
+    raw, noraw = [], []
+    for seed in seeds:
+        rig = make_rig_layout(320, 240, seed=seed)
+        light = library.illuminant(rig.illuminant)
+        _, trans = library.load_filter(rig.filter_name)
+        radiance, neutral = chart_radiance(light)
+        rng = np.random.default_rng([seed, 5])
+        ex = (rig.base_camera,)
+        for cam in rig.cameras:
+            t = trans if cam.filter_name else None
+            _, lin, codes = observe(cam, radiance, light, rng)
+            est = estimate_response(radiance, lin, transmittance=t, prior_exclude=ex, heldout=False)
+            raw.append(relative_full_scale_rmse(est.curves, cam.response, light))
+            res = calibrate_camera_response(radiance, codes, neutral, light, transmittance=t, prior_exclude=ex)
+            noraw.append(relative_full_scale_rmse(res.response.curves, cam.response, light))
+    return {"excluded": rig.base_camera,
+            "raw": _stats(np.mean(raw, axis=1)) | {"mean_over_channels_and_cameras": float(np.mean(raw))},
+            "noraw": _stats(np.mean(noraw, axis=1)) | {"mean_over_channels_and_cameras": float(np.mean(noraw))}}
+
+
 def measured_cameras_benchmark() -> dict:
     light = library.illuminant(library.DEFAULT_ILLUMINANT)
     radiance, _ = chart_radiance(light)
@@ -167,6 +191,7 @@ def main() -> None:
     t0 = time.perf_counter()
     results = {"noise": {"patch_relative": NOISE, "code": CODE_NOISE}, "patches": 164,
                "timing": timing(seed=1), "rig": rig_benchmark(list(range(1, args.seeds + 1))),
+               "rig_prior_without_base_camera": rig_without_base_camera(list(range(1, args.seeds + 1))),
                "measured_cameras": measured_cameras_benchmark()}
     rig = results["rig"]
     print(f"{rig['cameras']} virtual cameras, 164 patches, {NOISE:.0%} patch noise")
@@ -185,6 +210,11 @@ def main() -> None:
     fl = rig["noise_floor_delta_e"]
     print(f"noise floor ΔE (captured vs noise-free): clear {fl['clear']['median']:.2f}/{fl['clear']['p95']:.2f}, "
           f"filtered {fl['filtered']['median']:.2f}/{fl['filtered']['p95']:.2f}")
+    wb = results["rig_prior_without_base_camera"]
+    print(f"prior without {wb['excluded']} (the rig's base camera): RAW "
+          f"{wb['raw']['mean_over_channels_and_cameras']:.2%} (worst {wb['raw']['max']:.2%}), no RAW "
+          f"{wb['noraw']['mean_over_channels_and_cameras']:.2%} (worst {wb['noraw']['max']:.2%})")
+    print("measured cameras, each left out of its prior (RAW, 1 % noise):")
     for name, r in results["measured_cameras"].items():
         print(f"{name:22s} " + "  ".join(f"{m} {np.mean(r[m]['response_rmse']):6.2%}" for m in METHODS))
     tm = results["timing"]

@@ -200,7 +200,7 @@ def fit_tone_channel(code, rho, *, model: str = "auto", knee: bool | None = None
     """Fit one channel's code → pixel-value curve from samples (codes (N,), targets ρ (N,)).
 
     ``model``: "gamma", "monotone" or "auto" (the lower held-out linear RMS over ``folds``
-    interleaved folds, the flexible model only if better by more than one standard error;
+    interleaved folds, the flexible model only if better by two standard errors;
     the monotone model needs ≥ 12 samples). ``knee``: fit the gamma model's
     highlight knee (default: only if codes above :data:`KNEE_MIN_CODE` were seen).
     """
@@ -247,10 +247,12 @@ def fit_tone_channel(code, rho, *, model: str = "auto", knee: bool | None = None
             heldout[m] = float(np.sqrt(np.mean(err ** 2)))
     best = "gamma" if "gamma" in candidates else candidates[0]
     if "monotone" in errors and "gamma" in errors:
-        # one-standard-error rule (Hastie, Tibshirani & Friedman, ESL 2nd ed. §7.10): the flexible
-        # model must beat the parametric one by more than the noise of the comparison itself
+        # the flexible model must beat the parametric one clearly: by two standard errors of the
+        # paired per-patch difference (a one-sided test at ≈ 2 %; a stricter form of the
+        # one-standard-error rule, Hastie, Tibshirani & Friedman, ESL 2nd ed. §7.10). With one
+        # standard error the spline won on noise on a rig camera and was 1.9 % off at the chart's top.
         d = errors["gamma"] - errors["monotone"]
-        if d.mean() > d.std(ddof=1) / np.sqrt(d.size):
+        if d.mean() > 2.0 * d.std(ddof=1) / np.sqrt(d.size):
             best = "monotone"
     g, s = fit(best, v, r, "all")
     curve, gain = decode_fn(best, g, s)
@@ -361,6 +363,12 @@ def calibrate_camera_response(radiance, codes, neutral, white, *, transmittance=
     history, lin, it = [], tone.decode(v), 0
     for it in range(1, max_iter + 1):
         est = estimate_response(a, lin, transmittance=transmittance, **opts)
+        if it == 2:
+            # from the third round on the weights stay fixed, so the rounds descend one fixed
+            # objective and settle (re-chosen weights jump between grid points and kept the linear
+            # values oscillating by ~5e-4); the final estimate chooses them again
+            opts.setdefault("alpha", est.alpha)
+            opts.setdefault("beta", est.beta)
         curves = est.curves / (wht @ est.curves)[None, :]      # white diffuser → 1
         targets = a @ curves
         tone = fit_tone(v, targets, model="gamma", folds=0)

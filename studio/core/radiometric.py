@@ -27,8 +27,10 @@ so the plain least-squares solution is dominated by noise; the estimators here a
 α (and β) are chosen on held-out patches: leave-one-out cross-validation of the unconstrained
 solution, exact and cheap through the hat matrix (LOO residual e_j/(1 − H_jj); Wahba 1990,
 "Spline Models for Observational Data", §4.2), summed over the three channels (per-channel choice
-was unstable, science notes §4). The reported held-out predictions are then honest refits with the
-constraint, each patch predicted by a fit that never saw it (``folds``-fold CV).
+was unstable, science notes §4); of the grid's weights the most regularised one within one
+standard error of the least LOO error is kept (:func:`_choose_weights`). The reported held-out
+predictions are then honest refits with the constraint, each patch predicted by a fit that never
+saw it (``folds``-fold CV).
 
 Uncertainty (1σ per band) is the Bayesian posterior covariance of the regularised problem,
 σ̂²·(AᵀWᵀWA + Ω)⁻¹, with σ̂² = RSS/(J − tr H) (Wahba 1983, "Bayesian 'confidence intervals' for

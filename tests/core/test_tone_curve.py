@@ -175,3 +175,16 @@ def test_knee_is_fitted_when_the_codes_reach_the_highlights(rig_setup):
     assert ch.gain == pytest.approx(gain, rel=0.01)
     no_knee = fit_tone_channel(code, x / gain, knee=False, model="gamma")
     assert np.max(np.abs(no_knee.decode(v) - cam.tone.decode(v) / gain)) > 0.02
+
+
+def test_rig_uncertainty_is_an_error_bar(rig_setup, calibrated):
+    """The posterior 1σ of the joint solve (tone-curve error not included) still covers most of
+    the truth: measured ≈ 85 % of bands within 2σ over 16 cameras (95 % would be exact)."""
+    rig, light, *_ = rig_setup
+    cover = []
+    for cam in rig.cameras:
+        res = calibrated[cam.id][1].response
+        truth = cam.response / (light @ cam.response)[None, :]
+        cover.append(np.mean(np.abs(res.curves - truth) < 2 * res.uncertainty))
+        assert np.all(res.uncertainty >= 0) and np.all(np.isfinite(res.uncertainty))
+    assert np.mean(cover) > 0.75

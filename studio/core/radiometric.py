@@ -83,7 +83,7 @@ class ResponseEstimate:
     method: str
     rms: np.ndarray             # (3,) RMS of residuals per channel
     heldout_rms: np.ndarray     # (3,) RMS of observed − heldout per channel
-    sigma: np.ndarray           # (3,) residual standard deviation in weighted units (relative by default)
+    sigma: np.ndarray           # (3,) residual standard deviation of w·y (weights normalised to mean 1)
     dof: np.ndarray             # (3,) effective degrees of freedom tr(H) of the unconstrained fit
     cv_score: float             # summed LOO weighted squared error at the chosen weights
     details: dict = field(default_factory=dict)

@@ -1,0 +1,80 @@
+"""One camera's chart footage → its patch values: average the frames, find the chart, sample.
+
+:func:`measure_camera` is an engine step (``ctx`` optional, :mod:`studio.engine.jobs`): it
+reports progress while decoding and can be cancelled between frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from studio.calibration.detection import ChartDetection, detect_chart, detection_from_corners
+from studio.calibration.errors import CalibrationInputError
+from studio.calibration.frames import average_frames, chart_video_path
+from studio.calibration.sampling import sample_patches
+from studio.session import Session
+from studio.synth.charts import chart as get_chart
+
+__all__ = ["ChartMeasurement", "measure_camera"]
+
+
+@dataclass
+class ChartMeasurement:
+    """A camera's patch values of one chart.
+
+    ``codes``: (P, 3) trimmed-mean code values in [0, 1] (R, G, B) of the frame average, patches
+    in the chart's order. ``std``: (P, 3) spatial std of the kept pixels of the frame average.
+    ``temporal_std``: (P, 3) mean over the patch of the per-pixel std between frames (the
+    noise of one frame; the noise of ``codes`` is far lower). ``n_pixels``: (P,) pixels per
+    patch. ``n_frames``: frames averaged. ``flags``: (P,) "ok" | "saturated" | "dark" |
+    "outside" (see :mod:`studio.calibration.sampling`). ``detection``: where the chart was.
+    """
+
+    camera: str
+    chart: str
+    codes: np.ndarray
+    std: np.ndarray
+    temporal_std: np.ndarray
+    n_pixels: np.ndarray
+    n_frames: int
+    flags: list[str]
+    detection: ChartDetection
+
+    @property
+    def ok(self) -> np.ndarray:
+        return np.array([f == "ok" for f in self.flags])
+
+
+def measure_camera(session: Session, camera_id: str, chart_name: str, *, manual=None, n_frames: int | None = None,
+                   ctx=None) -> ChartMeasurement:
+    """Measure ``chart_name``'s patches in ``camera_id``'s chart footage.
+
+    ``manual``: a :class:`ChartDetection` (e.g. saved in the session) or (4, 2) clicked corners
+    (TL, TR, BR, BL of the patch grid as printed, image px) — used instead of detection.
+    ``n_frames``: frames to average (default all). ``ctx``: job context (progress, cancel).
+    Raises :class:`~studio.calibration.errors.ChartFootageError` (no or unreadable footage),
+    :class:`~studio.calibration.errors.ChartNotFound` / :class:`~studio.calibration.errors.WrongChart`.
+    """
+    chart = get_chart(chart_name)
+    path = chart_video_path(session, chart_name, camera_id)
+    avg = average_frames(path, n_frames, camera=camera_id, ctx=ctx.subrange(0.0, 0.8) if ctx is not None else None)
+    if ctx is not None:
+        ctx.progress(0.85, f"{camera_id}: finding {chart_name}")
+    if isinstance(manual, ChartDetection):
+        detection = manual
+    elif manual is not None:
+        detection = detection_from_corners(manual, chart_name, avg.image_size, camera=camera_id)
+    else:
+        detection = detect_chart(avg.mean, chart_name, camera=camera_id)
+    if tuple(detection.image_size) != avg.image_size:
+        raise CalibrationInputError(f"the chart corners given for {camera_id} belong to a {detection.image_size[0]}×"
+                                    f"{detection.image_size[1]} image, its footage is {avg.image_size[0]}×"
+                                    f"{avg.image_size[1]}: click them again")
+    samples = sample_patches(avg.mean, detection, chart)
+    noise = sample_patches(avg.std, detection, chart, trim=0.0, saturated=np.inf, clip=np.inf, dark=-np.inf)
+    if ctx is not None:
+        ctx.progress(1.0, f"{camera_id}: {chart_name} measured")
+    return ChartMeasurement(camera_id, chart_name, samples.mean, samples.std, noise.mean, samples.n_pixels,
+                            avg.n_frames, samples.flags, detection)

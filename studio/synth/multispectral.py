@@ -29,7 +29,7 @@ from studio.synth.charts import BLACK_CARD_REFLECTANCE, Chart
 from studio.synth.planar import PlanarTarget, rotation_xyz
 from studio.synth.render import finish_flash
 
-__all__ = ["MultispectralCamera", "capture_chart", "write_calibration", "EXPOSURE_RATIOS"]
+__all__ = ["MultispectralCamera", "capture_chart", "chart_pose", "write_calibration", "EXPOSURE_RATIOS"]
 
 EXPOSURE_RATIOS = (0.25, 1.0, 4.0)
 FULL_SCALE = 4095
@@ -73,12 +73,17 @@ class MultispectralCamera:
                         "exposure_ms · counts_per_unit · sensitivity · radiance (dark-subtracted)"}
 
 
+def chart_pose() -> tuple[np.ndarray, np.ndarray]:
+    """Where the chart stands for the multispectral capture: (R, t), chart → world (mm)."""
+    return rotation_xyz(0.0, 0.0, 0.5), FACE_CENTRE.copy()
+
+
 def capture_chart(ms: MultispectralCamera, chart: Chart, lights: list[LedPanel], illuminant: np.ndarray,
                   folder: Path, rel_folder: str, seed: int, progress=None) -> list[dict]:
     """Write the 33 × 3 images of ``chart``; returns manifest entries (band_nm, exposure_ms, path)."""
     cam = ms.camera()
     target = PlanarTarget(chart.width_mm, chart.height_mm, grid=24)
-    pose = (rotation_xyz(0.0, 0.0, 0.5), FACE_CENTRE.copy())
+    pose = chart_pose()
     labels = chart.label_image(2.0)
     # one render of the shading with a unit texture; the bands differ only in reflectance and light
     ones = np.ones(labels.shape + (3,), np.float32)

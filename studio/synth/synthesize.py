@@ -34,7 +34,7 @@ from studio.synth.charts import CHART_NAMES, chart
 from studio.synth.expressions import EXPRESSIONS, TakeMotion
 from studio.synth.face_mesh import FaceMesh, make_face_mesh
 from studio.synth.mesh_io import read_mesh
-from studio.synth.multispectral import MultispectralCamera, capture_chart, write_calibration
+from studio.synth.multispectral import MultispectralCamera, capture_chart, chart_pose, write_calibration
 from studio.synth.presets import Preset, preset as get_preset
 from studio.synth.render import SubjectRenderer
 from studio.synth.rig_script import TakeTiming, VirtualHost
@@ -246,8 +246,12 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
                 name, "virtual LCTF multispectral camera", 12,
                 [MultispectralImage(e["band_nm"], e["exposure_ms"], e["path"]) for e in entries],
                 "calibration/multispectral/calibration.json"))
+        geo = ms.camera()
         recordings["multispectral"] = {"kind": "multispectral", "camera": ms.to_dict(),
-                                       "exposure_ratios": [0.25, 1.0, 4.0]}
+                                       "exposure_ratios": [0.25, 1.0, 4.0],
+                                       "geometry": {"K": geo.K.tolist(), "R": geo.R.tolist(), "t": geo.t.tolist(),
+                                                    "width": geo.width, "height": geo.height},
+                                       "chart_pose": {"R": chart_pose()[0].tolist(), "t": chart_pose()[1].tolist()}}
 
     rep = prog("takes")
     takes = []

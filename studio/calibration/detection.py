@@ -141,15 +141,22 @@ def _float_image(image: np.ndarray) -> np.ndarray:
     return img.astype(np.float32) / 255.0 if img.dtype == np.uint8 else img.astype(np.float32)
 
 
-def _refined(image: np.ndarray, d: ChartDetection) -> ChartDetection:
-    """``d`` with its corners refined on ``image`` (unchanged if the refinement fails)."""
+def _refined(image: np.ndarray, d: ChartDetection, expected: np.ndarray | None = None) -> ChartDetection:
+    """``d`` with its corners refined on ``image``; unchanged if the refinement fails or its
+    patches agree less with the chart than before (ECC locked onto a shifted grid)."""
     chart = get_chart(d.chart)
     img = _float_image(image)
     s = sample_patches(img, d, chart, saturated=np.inf, clip=np.inf, dark=-np.inf)
-    r = refine_corners(img, d.corners, chart, np.nanmean(s.mean, axis=1))
-    if r is not None:
-        d.corners, d.ecc = r
-    return d
+    grey = np.where(s.ok, np.nan_to_num(s.mean).mean(axis=1), np.nan)
+    r = refine_corners(img, d.corners, chart, grey)
+    if r is None:
+        return d
+    new = ChartDetection(d.chart, r[0], d.method, d.cost, d.image_size, None, d.fit_rms_px, d.camera, r[1])
+    exp = _expected_values(chart, 1 if img.ndim == 2 else img.shape[2]) if expected is None else expected
+    s_new = sample_patches(img, new, chart, saturated=np.inf, clip=np.inf, dark=-np.inf)
+    new.score = orientation_score(s_new.mean, exp, s_new.ok)
+    before = d.score if d.score is not None else orientation_score(s.mean, exp, s.ok)
+    return new if new.score >= before - 0.02 else d
 
 
 def _to_bgr8(image: np.ndarray) -> np.ndarray:
@@ -301,7 +308,8 @@ def detect_chart(image: np.ndarray, chart_name: str, *, camera: str | None = Non
     limit = MAX_COST[chart_name] if max_cost is None else float(max_cost)
     best, why = _best(image, chart, camera, expected, limit)
     if best is not None and best.score >= min_score:
-        return _refined(image, best)
+        exp = None if expected is None else np.asarray(expected, float).reshape(len(chart.spectra), -1)
+        return _refined(image, best, exp)
     found = None
     if check_others and expected is None:
         for other in MCC_TYPES:

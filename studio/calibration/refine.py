@@ -31,13 +31,14 @@ def _grey(image: np.ndarray) -> np.ndarray:
 
 
 def refine_corners(image: np.ndarray, corners: np.ndarray, chart: Chart, patch_values: np.ndarray, *,
-                   iterations: int = 60, eps: float = 1e-5) -> tuple[np.ndarray, float] | None:
+                   iterations: int = 60, eps: float = 1e-5, max_shift: float = 0.8) -> tuple[np.ndarray, float] | None:
     """Refined (4, 2) px corners (TL, TR, BR, BL of the patch grid) and the final ECC, or None.
 
     ``image``: (H, W, C) or (H, W) float (code values) or uint8. ``corners``: the estimate.
     ``patch_values``: (P,) grey value of each patch (NaN: unknown, filled with the median).
-    Returns None when ECC does not converge or moves a corner by 0.45 patch pitch or more (it
-    could have locked onto the neighbouring patch: the estimate was not close enough).
+    Returns None when ECC does not converge or moves a corner by more than ``max_shift`` patch
+    pitches. ECC may lock onto a grid shifted by one patch; the caller checks the result's
+    patches against the chart (:func:`studio.calibration.detection.detect_chart` does).
     """
     grey = _grey(image)
     H0 = homography_mm_to_px(chart, corners)
@@ -69,13 +70,16 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, chart: Chart, patch_v
     warp = (H0 @ A).astype(np.float32)
     warp /= warp[2, 2]
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, eps)
+    target = grey.astype(np.float32)
+    # coarse to fine: a wide pre-blur first widens ECC's capture range (mcc can be ~10 px off),
+    # the light one then gives the sub-pixel fit
     try:
-        ecc, warp = cv2.findTransformECC(template, grey.astype(np.float32), warp, cv2.MOTION_HOMOGRAPHY,
-                                         criteria, None, 3)
+        for blur in (9, 3):
+            ecc, warp = cv2.findTransformECC(template, target, warp, cv2.MOTION_HOMOGRAPHY, criteria, None, blur)
     except cv2.error:
         return None
     H1 = warp.astype(np.float64) @ np.linalg.inv(A)
     new = project_mm(H1, gc)
-    if not np.all(np.isfinite(new)) or np.max(np.linalg.norm(new - corners, axis=1)) >= 0.45 * chart.pitch_mm * ppm:
+    if not np.all(np.isfinite(new)) or np.max(np.linalg.norm(new - corners, axis=1)) > max_shift * chart.pitch_mm * ppm:
         return None
     return new, float(ecc)

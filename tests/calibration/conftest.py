@@ -1,0 +1,70 @@
+"""One small virtual shoot shared by the calibration measurement tests (≈ 15 s on two cores):
+the tiny preset with a one-frame neutral take, four frames of each chart recording, a one-frame
+board sweep (the board is not used here), and the full multispectral capture of both charts.
+
+Every chart × camera is measured once (``measurements``); the figures (detection success,
+corner error, patch error, timings) are printed at the end of the run.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import pytest
+from calibration_figures import FIGURES
+
+from studio.calibration import CalibrationInputError, measure_camera
+from studio.session import Session
+from studio.synth.charts import CHART_NAMES
+from studio.synth.presets import PRESETS
+from studio.synth.synthesize import synthesize
+from studio.synth.truth import GroundTruth
+
+TEST_PRESET = replace(PRESETS["tiny"], frames=1, chart_frames=4, board_frames=1)
+CAMERAS = tuple(f"cam{i}" for i in range(1, 9))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not FIGURES:
+        return
+    terminalreporter.section("calibration measurement: measured figures")
+    for key in sorted(FIGURES):
+        terminalreporter.write_line(f"{key}: {FIGURES[key]}")
+
+
+@pytest.fixture(scope="session")
+def shoot(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cal-shoot")
+    t = time.perf_counter()
+    result = synthesize(None, out, TEST_PRESET, expressions=["neutral"], seed=3)
+    FIGURES["virtual shoot (s)"] = round(time.perf_counter() - t, 1)
+    return result
+
+
+@pytest.fixture(scope="session")
+def session(shoot) -> Session:
+    return Session.open(shoot.session)
+
+
+@pytest.fixture(scope="session")
+def truth(shoot) -> GroundTruth:
+    return GroundTruth(shoot.truth)
+
+
+@pytest.fixture(scope="session")
+def measurements(session):
+    """(chart, camera) → ChartMeasurement, or the CalibrationInputError it raised; and timings."""
+    out, seconds = {}, {}
+    for name in CHART_NAMES:
+        for cam in CAMERAS:
+            t = time.perf_counter()
+            try:
+                out[name, cam] = measure_camera(session, cam, name)
+            except CalibrationInputError as exc:
+                out[name, cam] = exc
+            seconds[name, cam] = time.perf_counter() - t
+    for name in CHART_NAMES:
+        ts = sorted(seconds[name, c] for c in CAMERAS)
+        FIGURES[f"measure_camera {name} s per camera (median / max)"] = f"{ts[len(ts) // 2]:.2f} / {ts[-1]:.2f}"
+    return out

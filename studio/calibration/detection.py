@@ -30,6 +30,7 @@ calibration review and :func:`detection_from_corners` makes the same :class:`Cha
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -176,14 +177,20 @@ def _ranks(x: np.ndarray) -> np.ndarray:
     return r
 
 
-def _expected_values(chart: Chart, channels: int) -> np.ndarray:
-    """(P, C) relative patch values a generic camera would record (C = 3) or a flat mono one (C = 1)."""
+@lru_cache(maxsize=None)
+def _generic_weights(channels: int) -> np.ndarray:
+    """(33, C) spectral weights of a generic camera (C = 3) or a flat mono one (C = 1) under white LED."""
     from studio.core import library
 
     light = library.illuminant()
     if channels == 3:
-        return chart.spectra @ (library.camera_response() * light[:, None])
-    return (chart.spectra @ light)[:, None]
+        return library.camera_response() * light[:, None]
+    return light[:, None]
+
+
+def _expected_values(chart: Chart, channels: int) -> np.ndarray:
+    """(P, C) relative patch values a generic camera would record (C = 3) or a flat mono one (C = 1)."""
+    return chart.spectra @ _generic_weights(3 if channels == 3 else 1)
 
 
 def orientation_score(values: np.ndarray, expected: np.ndarray, usable: np.ndarray) -> float:
@@ -213,7 +220,7 @@ def _grid_labels(centres: np.ndarray, box: np.ndarray, chart: Chart) -> tuple[np
     return (iv, iu) if along_u >= along_v else (iu, iv)
 
 
-def _candidates(checker, chart: Chart, image_size):
+def _candidates(checker, chart: Chart):
     """The two proper orientations (0°, 180°) of one mcc checker as (corners, fit rms) pairs."""
     quads = np.asarray(checker.getColorCharts(), dtype=np.float64).reshape(-1, 4, 2)
     if len(quads) != chart.rows * chart.cols:
@@ -275,7 +282,7 @@ def _best(image: np.ndarray, chart: Chart, camera: str | None, expected: np.ndar
             if cost > max_cost:
                 why = f"detection cost {cost:.3f} above {max_cost:.3f}"
                 continue
-            for corners, rms in _candidates(checker, chart, size):
+            for corners, rms in _candidates(checker, chart):
                 # pixel centres: x_small = (x_big + 0.5) / scale − 0.5
                 corners = (corners + 0.5) / scale - 0.5
                 d = ChartDetection(chart.name, corners, "mcc", cost, size, None, rms / scale, camera)

@@ -109,3 +109,15 @@ def test_manual_corners_for_the_multispectral_image(session, truth, radiance):
     r = measure_multispectral(session, "colorchecker24", manual=clicks)
     assert r.detection.method == "manual"
     np.testing.assert_allclose(r.radiance, radiance["colorchecker24"].radiance, rtol=0.01)
+
+
+def test_band_flags_mark_clipped_and_dark_bands(session, radiance):
+    from studio.calibration.multispectral import DARK_DN, load_cube, patch_radiance
+
+    cube = load_cube(session, "colorchecker24")
+    det = radiance["colorchecker24"].detection
+    cube.saturated[3] = True                  # 430 nm clipped at every exposure
+    cube.dn_longest[20] = DARK_DN / 2         # 600 nm: too few DN even at the longest exposure
+    _, _, flags = patch_radiance(cube, det)
+    assert set(flags[:, 3]) == {"saturated"} and set(flags[:, 20]) == {"dark"}
+    assert set(flags[:, 10]) == {"ok"}

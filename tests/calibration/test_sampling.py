@@ -114,3 +114,21 @@ def test_manual_corners_of_another_image_size_are_refused(session):
     d = detection_from_corners([[10, 10], [100, 10], [100, 80], [10, 80]], "colorchecker24", (160, 120))
     with pytest.raises(ValueError, match="160×120 image"):
         measure_camera(session, "cam1", "colorchecker24", manual=d)
+
+
+def test_measure_camera_stops_when_cancelled(session):
+    from studio.engine.jobs import Cancelled
+
+    class CancelAfterFirstFrame:
+        calls = 0
+
+        def progress(self, fraction, message=""):
+            self.calls += 1
+            if self.calls > 1:
+                raise Cancelled("cancelled by the test")
+
+        def subrange(self, start, stop):
+            return self
+
+    with pytest.raises(Cancelled):
+        measure_camera(session, "cam1", "sg140", ctx=CancelAfterFirstFrame())

@@ -9,7 +9,8 @@ patch's quadrilateral. Its idea of the chart's orientation comes from comparing 
 is meaningless, and can be 180° off even for the Classic. So the patch quads are used for
 geometry only:
 
-1. the patch centres are assigned to grid cells (through mcc's box),
+1. the patch centres are assigned to grid cells (through mcc's box; the placements one cell
+   off are kept as candidates, for mcc shifts its grid when the frame crops the chart),
 2. a homography chart mm → image px is fitted to all centres by least squares (more accurate
    than the four box corners, and it averages lens distortion over the chart),
 3. of the two orientations a printed chart can show (0° and 180°: a mirrored one is rejected by
@@ -36,7 +37,7 @@ import cv2
 import numpy as np
 
 from studio.calibration.errors import ChartNotFound, WrongChart
-from studio.calibration.geometry import grid_corners_mm, homography_mm_to_px, project_mm
+from studio.calibration.geometry import grid_corners_mm, homography_mm_to_px, patch_sample_points, project_mm
 from studio.calibration.refine import refine_corners
 from studio.calibration.sampling import sample_patches
 from studio.synth.charts import CHART_NAMES, Chart, chart as get_chart
@@ -152,11 +153,10 @@ def _refined(image: np.ndarray, d: ChartDetection, expected: np.ndarray | None =
     r = refine_corners(img, d.corners, chart, grey)
     if r is None:
         return d
-    new = ChartDetection(d.chart, r[0], d.method, d.cost, d.image_size, None, d.fit_rms_px, d.camera, r[1])
     exp = _expected_values(chart, 1 if img.ndim == 2 else img.shape[2]) if expected is None else expected
-    s_new = sample_patches(img, new, chart, saturated=np.inf, clip=np.inf, dark=-np.inf)
-    new.score = orientation_score(s_new.mean, exp, s_new.ok)
-    before = d.score if d.score is not None else orientation_score(s.mean, exp, s.ok)
+    new = ChartDetection(d.chart, r[0], d.method, d.cost, d.image_size, _score(img, r[0], chart, exp),
+                         d.fit_rms_px, d.camera, r[1])
+    before = d.score if d.score is not None else _score(img, d.corners, chart, exp)
     return new if new.score >= before - 0.02 else d
 
 
@@ -193,6 +193,27 @@ def _expected_values(chart: Chart, channels: int) -> np.ndarray:
     return chart.spectra @ _generic_weights(3 if channels == 3 else 1)
 
 
+def _quick_patch_values(image: np.ndarray, corners: np.ndarray, chart: Chart) -> tuple[np.ndarray, np.ndarray]:
+    """(P, C) mean of 3 × 3 bilinear samples in each patch's middle 40 %, and (P,) all inside.
+
+    For scoring the many candidate placements fast (one vectorised remap instead of a mask per
+    patch); the measurement itself uses :func:`~studio.calibration.sampling.sample_patches`.
+    """
+    img = image if image.ndim == 3 else image[..., None]
+    h, w = img.shape[:2]
+    pts_mm = patch_sample_points(chart, 0.4, chart.patch_mm * 0.2)             # (P, 9, 2)
+    px = project_mm(homography_mm_to_px(chart, corners), pts_mm.reshape(-1, 2)).astype(np.float32)
+    inside = ((px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1))
+    vals = cv2.remap(np.ascontiguousarray(img, dtype=np.float32), px[:, 0].reshape(-1, 1), px[:, 1].reshape(-1, 1),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(len(pts_mm), -1, img.shape[2])
+    return vals.mean(axis=1), inside.reshape(len(pts_mm), -1).all(axis=1)
+
+
+def _score(image: np.ndarray, corners: np.ndarray, chart: Chart, expected: np.ndarray) -> float:
+    values, usable = _quick_patch_values(image, corners, chart)
+    return orientation_score(values, expected, usable)
+
+
 def orientation_score(values: np.ndarray, expected: np.ndarray, usable: np.ndarray) -> float:
     """Mean over channels of the Spearman correlation of sampled (P, C) and expected (P, C) values."""
     v, e = np.asarray(values)[usable], np.asarray(expected)[usable]
@@ -221,7 +242,8 @@ def _grid_labels(centres: np.ndarray, box: np.ndarray, chart: Chart) -> tuple[np
 
 
 def _candidates(checker, chart: Chart):
-    """The two proper orientations (0°, 180°) of one mcc checker as (corners, fit rms) pairs."""
+    """(corners, fit rms) of one mcc checker in its two proper orientations (0°, 180°), each as
+    found and shifted by one cell in every direction."""
     quads = np.asarray(checker.getColorCharts(), dtype=np.float64).reshape(-1, 4, 2)
     if len(quads) != chart.rows * chart.cols:
         return []
@@ -243,7 +265,12 @@ def _candidates(checker, chart: Chart):
         if dx[0] * dy[1] - dx[1] * dy[0] >= 0:
             continue  # mirrored: chart y (up) must turn clockwise from chart x on screen
         rms = float(np.sqrt(np.mean(np.sum((project_mm(H, src) - centres) ** 2, axis=1))))
-        out.append((project_mm(H, grid_corners_mm(chart)), rms))
+        # mcc can place its grid one cell off when the frame crops the chart (seen on the SG in
+        # the virtual rig's cam5): the neighbouring placements are candidates too, and the
+        # patch check picks the one that matches the chart
+        for di, dj in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+            shift = np.array([dj * chart.pitch_mm, di * chart.pitch_mm])
+            out.append((project_mm(H, grid_corners_mm(chart) + shift), rms))
     return out
 
 
@@ -285,11 +312,9 @@ def _best(image: np.ndarray, chart: Chart, camera: str | None, expected: np.ndar
             for corners, rms in _candidates(checker, chart):
                 # pixel centres: x_small = (x_big + 0.5) / scale − 0.5
                 corners = (corners + 0.5) / scale - 0.5
-                d = ChartDetection(chart.name, corners, "mcc", cost, size, None, rms / scale, camera)
-                s = sample_patches(values_img, d, chart, saturated=np.inf, clip=np.inf, dark=-np.inf)
-                d.score = orientation_score(s.mean, exp, s.ok)
-                if best is None or d.score > best.score:
-                    best = d
+                score = _score(values_img, corners, chart, exp)
+                if best is None or score > best.score:
+                    best = ChartDetection(chart.name, corners, "mcc", cost, size, score, rms / scale, camera)
             if best is None:
                 why = "the detected patches do not form the chart's grid"
         if best is not None and best.score >= MIN_SCORE:

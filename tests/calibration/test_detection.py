@@ -27,15 +27,17 @@ def test_detected_corners_land_on_the_true_grid(measurements, truth, name):
                              for c, m in found.items()])
     FIGURES[f"detection {name}: cameras found by mcc"] = f"{len(found)}/8 ({', '.join(sorted(found))})"
     FIGURES[f"detection {name}: corner error px (median / max)"] = f"{np.median(errors):.2f} / {errors.max():.2f}"
-    # the Classic is found everywhere; the SG where mcc copes with the cropped frame (not cam5)
-    assert len(found) == 8 if name == "colorchecker24" else len(found) >= 6
+    # every camera, including cam5 whose frame crops the SG's top row (mcc then places its grid
+    # one row off; the shifted candidates of detection.py recover it)
+    assert len(found) == 8
     assert all(m.detection.method == "mcc" and m.detection.ecc is not None for m in found.values())
     assert np.median(errors) < 1.0 and errors.max() < 2.0
 
 
 def test_a_failed_detection_names_the_camera_and_the_way_out(measurements):
     failed = {k: m for k, m in measurements.items() if isinstance(m, Exception)}
-    FIGURES["detection failures"] = "; ".join(f"{n}/{c}: {type(e).__name__}" for (n, c), e in sorted(failed.items()))
+    FIGURES["detection failures"] = "; ".join(f"{n}/{c}: {type(e).__name__}"
+                                              for (n, c), e in sorted(failed.items())) or "none"
     for (name, cam), exc in failed.items():
         assert isinstance(exc, (ChartNotFound, WrongChart))
         assert cam in str(exc) and name in str(exc) and "click the four corners" in str(exc)

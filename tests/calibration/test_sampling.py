@@ -76,7 +76,8 @@ def test_saturated_and_dark_patches_are_flagged(session, measurements):
     assert all((f == "dark") == (v < DARK_CODE) for f, v in zip(dim.flags, dim.mean.max(axis=1)) if f != "outside")
 
 
-def test_a_camera_that_failed_detection_is_measured_from_clicked_corners(session, measurements, truth):
+def test_a_camera_measured_from_clicked_corners(session, measurements, truth):
+    """The fallback when detection fails: cam5's SG (cropped by the frame; mcc needs help there)."""
     failed = [k for k, m in measurements.items() if isinstance(m, Exception)]
     name, cam = failed[0] if failed else ("sg140", "cam5")
     clicks = T.corners(truth, name, cam)

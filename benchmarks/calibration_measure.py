@@ -35,9 +35,9 @@ from studio.synth.synthesize import synthesize  # noqa: E402
 from studio.synth.truth import GroundTruth  # noqa: E402
 
 
-def shoot(preset: str, seed: int, folder: Path) -> tuple[Path, float]:
+def shoot(preset: str, seed: int, folder: Path) -> tuple[Path, float | None]:
     if (folder / "session" / "session.json").is_file():
-        return folder, 0.0
+        return folder, None  # reused
     p = replace(PRESETS[preset], frames=1, board_frames=1)
     t = time.perf_counter()
     synthesize(None, folder, p, expressions=["neutral"], seed=seed, force=True)
@@ -96,7 +96,7 @@ def main() -> None:
     a = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="cal-measure-") as tmp:
         folder, synth_s = shoot(a.preset, a.seed, a.keep or Path(tmp))
-        result = {"preset": a.preset, "seed": a.seed, "synth_seconds": round(synth_s, 1), "machine": machine(),
+        result = {"preset": a.preset, "seed": a.seed, "synth_seconds": None if synth_s is None else round(synth_s, 1), "machine": machine(),
                   **measure(folder)}
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "calibration_measure.json").write_text(json.dumps(result, indent=1) + "\n")

@@ -139,3 +139,9 @@ def test_detection_survives_perspective_and_blur(session, truth, name, camera, k
         assert err < 1.5, f"σ {sigma}: corners {err:.2f} px off"
     FIGURES[f"detection {name} {camera} keystone {keystone:g} + blur σ 0/1/2 px: max corner error px"] = \
         " / ".join(results)
+
+
+def test_a_poor_detection_cost_asks_for_the_corners(session):
+    img = average_frames(chart_video_path(session, "colorchecker24", "cam3")).mean
+    with pytest.raises(ChartNotFound, match=r"cam3 \(detection cost 0\.0\d+ above 0\.001\)"):
+        detect_chart(img, "colorchecker24", camera="cam3", max_cost=0.001, check_others=False)

@@ -96,8 +96,8 @@ def main() -> None:
     a = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="cal-measure-") as tmp:
         folder, synth_s = shoot(a.preset, a.seed, a.keep or Path(tmp))
-        result = {"preset": a.preset, "seed": a.seed, "synth_seconds": None if synth_s is None else round(synth_s, 1), "machine": machine(),
-                  **measure(folder)}
+        result = {"preset": a.preset, "seed": a.seed, "machine": machine(),
+                  "synth_seconds": None if synth_s is None else round(synth_s, 1), **measure(folder)}
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "calibration_measure.json").write_text(json.dumps(result, indent=1) + "\n")
     summary = {k: v for k, v in result.items() if k not in ("cameras", "machine")}

@@ -1,9 +1,9 @@
 """Finding a colour chart in an image: OpenCV's ``mcc`` detector, checked and oriented against
 the chart's known patches, or the supervisor's four clicked corners.
 
-OpenCV's Macbeth chart detector (``cv2.mcc``, OpenCV 5.x API — see
-``../shared/notes/environment.md``; after Kordecki et al.'s contour approach, OpenCV
-``modules/mcc``) finds the 4 × 6 Classic and the 10 × 14 Digital SG grid and returns each
+OpenCV's Macbeth chart detector (``cv2.mcc``, opencv_contrib's "Macbeth Chart module",
+https://docs.opencv.org/4.x/dd/d19/group__mcc.html; OpenCV 5.x API as in
+``../shared/notes/environment.md``) finds the 4 × 6 Classic and the 10 × 14 Digital SG grid and returns each
 patch's quadrilateral. Its idea of the chart's orientation comes from comparing colours with
 *its* reference values — which for an SG-like chart with other patches (``studio.synth.charts``)
 is meaningless, and can be 180° off even for the Classic. So the patch quads are used for

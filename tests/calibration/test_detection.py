@@ -27,15 +27,17 @@ def test_detected_corners_land_on_the_true_grid(measurements, truth, name):
                              for c, m in found.items()])
     FIGURES[f"detection {name}: cameras found by mcc"] = f"{len(found)}/8 ({', '.join(sorted(found))})"
     FIGURES[f"detection {name}: corner error px (median / max)"] = f"{np.median(errors):.2f} / {errors.max():.2f}"
-    # the Classic is found everywhere; the SG where mcc copes with the cropped frame (not cam5)
-    assert len(found) == 8 if name == "colorchecker24" else len(found) >= 6
+    # every camera, including cam5 whose frame crops the SG's top row (mcc then places its grid
+    # one row off; the shifted candidates of detection.py recover it)
+    assert len(found) == 8
     assert all(m.detection.method == "mcc" and m.detection.ecc is not None for m in found.values())
     assert np.median(errors) < 1.0 and errors.max() < 2.0
 
 
 def test_a_failed_detection_names_the_camera_and_the_way_out(measurements):
     failed = {k: m for k, m in measurements.items() if isinstance(m, Exception)}
-    FIGURES["detection failures"] = "; ".join(f"{n}/{c}: {type(e).__name__}" for (n, c), e in sorted(failed.items()))
+    FIGURES["detection failures"] = "; ".join(f"{n}/{c}: {type(e).__name__}"
+                                              for (n, c), e in sorted(failed.items())) or "none"
     for (name, cam), exc in failed.items():
         assert isinstance(exc, (ChartNotFound, WrongChart))
         assert cam in str(exc) and name in str(exc) and "click the four corners" in str(exc)
@@ -137,3 +139,9 @@ def test_detection_survives_perspective_and_blur(session, truth, name, camera, k
         assert err < 1.5, f"σ {sigma}: corners {err:.2f} px off"
     FIGURES[f"detection {name} {camera} keystone {keystone:g} + blur σ 0/1/2 px: max corner error px"] = \
         " / ".join(results)
+
+
+def test_a_poor_detection_cost_asks_for_the_corners(session):
+    img = average_frames(chart_video_path(session, "colorchecker24", "cam3")).mean
+    with pytest.raises(ChartNotFound, match=r"cam3 \(detection cost 0\.0\d+ above 0\.001\)"):
+        detect_chart(img, "colorchecker24", camera="cam3", max_cost=0.001, check_others=False)

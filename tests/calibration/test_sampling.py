@@ -76,7 +76,8 @@ def test_saturated_and_dark_patches_are_flagged(session, measurements):
     assert all((f == "dark") == (v < DARK_CODE) for f, v in zip(dim.flags, dim.mean.max(axis=1)) if f != "outside")
 
 
-def test_a_camera_that_failed_detection_is_measured_from_clicked_corners(session, measurements, truth):
+def test_a_camera_measured_from_clicked_corners(session, measurements, truth):
+    """The fallback when detection fails: cam5's SG (cropped by the frame; mcc needs help there)."""
     failed = [k for k, m in measurements.items() if isinstance(m, Exception)]
     name, cam = failed[0] if failed else ("sg140", "cam5")
     clicks = T.corners(truth, name, cam)
@@ -114,3 +115,21 @@ def test_manual_corners_of_another_image_size_are_refused(session):
     d = detection_from_corners([[10, 10], [100, 10], [100, 80], [10, 80]], "colorchecker24", (160, 120))
     with pytest.raises(ValueError, match="160×120 image"):
         measure_camera(session, "cam1", "colorchecker24", manual=d)
+
+
+def test_measure_camera_stops_when_cancelled(session):
+    from studio.engine.jobs import Cancelled
+
+    class CancelAfterFirstFrame:
+        calls = 0
+
+        def progress(self, fraction, message=""):
+            self.calls += 1
+            if self.calls > 1:
+                raise Cancelled("cancelled by the test")
+
+        def subrange(self, start, stop):
+            return self
+
+    with pytest.raises(Cancelled):
+        measure_camera(session, "cam1", "sg140", ctx=CancelAfterFirstFrame())

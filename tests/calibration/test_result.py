@@ -12,6 +12,12 @@ from studio.calibration.result import CameraCalibration, PatchTable, Review, Thr
 from studio.core.spectra import WAVELENGTHS
 
 
+def _tone():
+    from studio.core.tone_curve import fit_tone
+    code = np.linspace(0.05, 0.95, 12)[:, None].repeat(3, axis=1)
+    return fit_tone(code, code ** 2.2, model="gamma", folds=0)
+
+
 def _calibration(j: int = 5) -> CameraCalibration:
     rng = np.random.default_rng(0)
     code = rng.uniform(0.1, 0.9, (j, 3))
@@ -21,7 +27,7 @@ def _calibration(j: int = 5) -> CameraCalibration:
                          flag=["ok"] * (j - 1) + ["saturated"], radiance=rng.uniform(0, 1, (j, 33)),
                          neutral=[True] + [False] * (j - 1))
     return CameraCalibration("cam1", WAVELENGTHS, rng.uniform(0, 1, (33, 3)), np.full((33, 3), 0.01),
-                             alpha=0.3, method="prior", tone={"name": "bt709"},
+                             alpha=0.3, method="prior", tone=_tone().to_dict(),
                              tone_samples={"code": code.tolist(), "linear": (code ** 2.2).tolist()},
                              patches=patches, detections={"colorchecker24": {"method": "mcc"}},
                              stats={"heldout_median_de": 0.8}, review=Review("accepted", "sam"))
@@ -35,7 +41,9 @@ def test_round_trip_through_json():
     assert back.patches.flag == cal.patches.flag and back.review.status == "accepted"
     assert back.patches.used.tolist() == [True] * 4 + [False]
     np.testing.assert_allclose(back.patches.residual, -0.01)
-    assert back.tone_curve().name == "bt709" and back.patches.key(2) == "colorchecker24/p2"
+    grid = np.linspace(0.1, 0.9, 5)[:, None].repeat(3, axis=1)
+    np.testing.assert_allclose(back.tone_curve().decode(grid), _tone().decode(grid))
+    assert back.patches.key(2) == "colorchecker24/p2"
 
 
 def test_bad_files_are_refused_clearly():

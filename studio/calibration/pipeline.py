@@ -39,7 +39,7 @@ from studio.core.radiometric import estimate_response, reprojection_delta_e
 from studio.core.spectra import WAVELENGTHS
 from studio.session.session import Session
 
-__all__ = ["CalibrationOptions", "PatchData", "SessionCalibration", "calibrate_session",
+__all__ = ["relative_error", "CalibrationOptions", "PatchData", "SessionCalibration", "calibrate_session",
            "calibrate_camera", "measure_radiance", "measure_patches", "solve", "resolve",
            "pair_model", "BASELINES"]
 
@@ -98,8 +98,7 @@ class SessionCalibration:
             s = cal.stats
             rows.append({"camera": cam, "status": "calibrated", "method": cal.method,
                          "patches": int(cal.patches.used.sum()),
-                         **{k: round(float(s[k]), 4) for k in ("heldout_median_de", "heldout_p95_de",
-                                                               "tone_rms", "response_uncertainty") if k in s}})
+                         **{k: round(float(s[k]), 4) for k in (*Thresholds.CHECKS, "colourimetric") if k in s}})
         rows += [{"camera": cam, "status": "failed", "error": err} for cam, err in self.errors.items()]
         return rows
 
@@ -174,15 +173,38 @@ def _transmittance(filter_name: str | None) -> np.ndarray | None:
     return library.load_filter(filter_name)[1]
 
 
-def _stats(observed, predicted, heldout, de, de_h, used, neutral_err, uncertainty, curves) -> dict:
-    peak = np.maximum(curves.max(axis=0), 1e-12)
+#: The relative error's floor: values below it are compared in absolute terms (dark patches
+#: have a few code values of signal, where relative error means nothing).
+REL_FLOOR = 0.05
+
+
+def relative_error(observed: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    """(J, 3) |observed − predicted| / max(observed, REL_FLOOR) (linear values, white = 1)."""
+    return np.abs(observed - predicted) / np.maximum(observed, REL_FLOOR)
+
+
+def _response_uncertainty(curves: np.ndarray, uncertainty: np.ndarray) -> float:
+    """Median over channels of the RMS 1σ over the bands where the channel sees (≥ 5 % of its
+    peak), as a fraction of its peak — blocked bands of a filtered camera would dilute it."""
+    out = []
+    for c in range(curves.shape[1]):
+        peak = max(float(curves[:, c].max()), 1e-12)
+        seen = curves[:, c] >= 0.05 * peak
+        out.append(float(np.sqrt(np.mean(uncertainty[seen, c] ** 2))) / peak)
+    return float(np.median(out))
+
+
+def _stats(observed, predicted, heldout, de, de_h, used, neutral_err, uncertainty, curves,
+           colourimetric: bool) -> dict:
+    rel = relative_error(observed[used], heldout[used])
     return {"median_de": float(np.median(de[used])), "heldout_median_de": float(np.median(de_h[used])),
             "heldout_p95_de": float(np.percentile(de_h[used], 95)), "heldout_max_de": float(de_h[used].max()),
+            "heldout_rel_median": float(np.median(rel)), "heldout_rel_p95": float(np.percentile(rel, 95)),
             "rms": float(np.sqrt(np.mean((observed[used] - predicted[used]) ** 2))),
             "heldout_rms": float(np.sqrt(np.mean((observed[used] - heldout[used]) ** 2))),
             "tone_rms": float(np.sqrt(np.mean(neutral_err ** 2))),
-            "response_uncertainty": float(np.median(uncertainty / peak[None, :])),
-            "patches_used": int(used.sum())}
+            "response_uncertainty": _response_uncertainty(curves, uncertainty),
+            "patches_used": int(used.sum()), "colourimetric": float(colourimetric)}
 
 
 def solve(camera: str, data: PatchData, light: np.ndarray, *, filter_name: str | None = None,
@@ -228,10 +250,13 @@ def solve(camera: str, data: PatchData, light: np.ndarray, *, filter_name: str |
     de_h[used] = reprojection_delta_e(observed[used], heldout[used], data.radiance[used], light)
     nu = used & data.neutral
     reflectance = data.radiance[nu] @ light / float(light @ light)
+    colourimetric = not filter_name
     stats = _stats(observed, predicted, heldout, de, de_h, used, observed[nu] - reflectance[:, None],
-                   est.uncertainty, est.curves)
-    flag = ["outlier" if u and d > options.thresholds.outlier_de else f
-            for u, d, f in zip(used, de_h, flag)]
+                   est.uncertainty, est.curves, colourimetric)
+    th = options.thresholds
+    rel = relative_error(observed, heldout).max(axis=1)
+    flag = ["outlier" if u and (r > th.outlier_rel or (colourimetric and d > th.outlier_de)) else f
+            for u, d, r, f in zip(used, de_h, rel, flag)]
     baselines = {}
     for name in BASELINES:   # the same linearised values, the plain estimators
         b = estimate_response(data.radiance[used], observed[used], method=name,
@@ -239,6 +264,7 @@ def solve(camera: str, data: PatchData, light: np.ndarray, *, filter_name: str |
         bd = reprojection_delta_e(observed[used], b.heldout, data.radiance[used], light)
         baselines[name] = {"heldout_median_de": float(np.median(bd)),
                            "heldout_p95_de": float(np.percentile(bd, 95)),
+                           "heldout_rel_median": float(np.median(relative_error(observed[used], b.heldout))),
                            "heldout_rms": float(np.sqrt(np.mean((observed[used] - b.heldout) ** 2)))}
     prov = {**(provenance or {}), "filter": filter_name, "light": np.asarray(light).tolist(),
             "options": options.to_dict(), "estimate": est.summary(),

@@ -195,15 +195,29 @@ class CameraCalibration:
 class Thresholds:
     """Pass/warn limits a supervisor can set; a value above ``warn`` fails.
 
-    ΔE2000 (unitless), tone-curve RMS in linear value (fraction of full scale), response
-    uncertainty as the median of σ / peak response (fraction).
+    ΔE2000 (unitless) of captured vs reconstructed patches held out of the fit; the held-out
+    relative error |observed − predicted| / max(observed, 0.05) (fraction, median and 95th
+    percentile over patches and channels); tone-curve RMS on the neutral patches in linear value
+    (white = 1); response uncertainty, the RMS 1σ over the bands where the channel sees (response
+    ≥ 5 % of its peak) as a fraction of the peak, median over channels.
+
+    ΔE is judged on clear cameras only: a filtered camera is not colourimetric (its 3 × 3 map to
+    XYZ is ill-conditioned and amplifies noise: even noise-free-truth ΔE floors near 1.1), so
+    its fit is judged by the relative error, which means the same for every camera.
     """
 
     heldout_median_de: tuple[float, float] = (1.0, 2.0)
     heldout_p95_de: tuple[float, float] = (3.0, 5.0)
+    heldout_rel_median: tuple[float, float] = (0.02, 0.04)
+    heldout_rel_p95: tuple[float, float] = (0.06, 0.10)
     tone_rms: tuple[float, float] = (0.01, 0.02)
-    response_uncertainty: tuple[float, float] = (0.03, 0.06)
-    outlier_de: float = 5.0   # a used patch above this ΔE (held out) is flagged ``outlier``
+    response_uncertainty: tuple[float, float] = (0.05, 0.10)
+    outlier_de: float = 5.0   # a used patch of a clear camera above this held-out ΔE is an ``outlier``
+    outlier_rel: float = 0.15  # a used patch above this held-out relative error is an ``outlier``
+
+    CHECKS = ("heldout_median_de", "heldout_p95_de", "heldout_rel_median", "heldout_rel_p95", "tone_rms",
+              "response_uncertainty")
+    COLOURIMETRIC = ("heldout_median_de", "heldout_p95_de")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -215,9 +229,16 @@ class Thresholds:
         return cls(**known)
 
     def checks(self, stats: dict[str, float]) -> dict[str, str]:
-        """Badge per check present in ``stats``: ``pass``, ``warn`` or ``fail``."""
-        return {k: badge(stats[k], *getattr(self, k)) for k in
-                ("heldout_median_de", "heldout_p95_de", "tone_rms", "response_uncertainty") if k in stats}
+        """Badge per check present in ``stats``: ``pass``, ``warn`` or ``fail`` (ΔE checks only
+        when ``stats["colourimetric"]`` is true or absent)."""
+        colourimetric = bool(stats.get("colourimetric", 1.0))
+        return {k: badge(stats[k], *getattr(self, k)) for k in self.CHECKS
+                if k in stats and (colourimetric or k not in self.COLOURIMETRIC)}
+
+    @staticmethod
+    def overall(badges: dict[str, str]) -> str:
+        """The worst of a set of badges (``pass`` for none)."""
+        return "fail" if "fail" in badges.values() else ("warn" if "warn" in badges.values() else "pass")
 
 
 def badge(value: float, pass_max: float, warn_max: float) -> str:

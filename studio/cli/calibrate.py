@@ -7,7 +7,8 @@ Examples::
     studio calibrate radiometric shoot/session --json          # the summary as JSON
     studio calibrate review shoot/session cam3 --accept --reviewer sam --note "chart re-lit"
 
-Exit code 0 when every asked camera was calibrated, 1 when some failed (their errors are
+ΔE2000 in brackets is shown but not judged: a filtered camera is not colourimetric (see
+:class:`studio.calibration.result.Thresholds`). Exit code 0 when every asked camera was calibrated, 1 when some failed (their errors are
 printed; their previous calibrations are kept), 2 on a usage or input error.
 """
 
@@ -20,6 +21,7 @@ from studio.cli import CliError
 
 COLUMNS = [("camera", "camera", "{}"), ("patches", "patches", "{}"),
            ("heldout_median_de", "ΔE00 med (held out)", "{:.2f}"), ("heldout_p95_de", "ΔE00 p95", "{:.2f}"),
+           ("heldout_rel_median", "rel. err med", "{:.1%}"), ("heldout_rel_p95", "rel. err p95", "{:.1%}"),
            ("tone_rms", "tone RMS", "{:.4f}"), ("response_uncertainty", "σ/peak", "{:.3f}")]
 
 
@@ -32,8 +34,11 @@ def _table(rows: list[dict], thresholds) -> str:
             lines.append([r["camera"]] + ["—"] * (len(COLUMNS) - 1) + [f"FAILED: {r['error']}"])
             continue
         badges = thresholds.checks(r)
-        worst = "fail" if "fail" in badges.values() else ("warn" if "warn" in badges.values() else "pass")
-        lines.append([fmt.format(r[key]) if key in r else "—" for key, _, fmt in COLUMNS] + [worst.upper()])
+        cells = [fmt.format(r[key]) if key in r else "—" for key, _, fmt in COLUMNS]
+        if not r.get("colourimetric", 1.0):   # ΔE is not judged on filtered cameras
+            cells[2:4] = [f"({c})" for c in cells[2:4]]
+        worst = thresholds.overall(badges)
+        lines.append(cells + [worst.upper() + "".join(f" {k}" for k, b in badges.items() if b == worst != "pass")])
     widths = [max(len(h), *(len(x[i]) for x in lines)) if lines else len(h) for i, h in enumerate(head)]
     out = ["  ".join(h.ljust(w) for h, w in zip(head, widths))]
     out += ["  ".join(x.ljust(w) for x, w in zip(line, widths)) for line in lines]

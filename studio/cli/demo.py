@@ -70,6 +70,7 @@ def run_demo(args) -> int:
             raise CliError(str(exc)) from None
     session = folder / "session"
     summary = _summary(folder, made)
+    summary["calibration"] = _calibrate(session, args.quiet)
     if args.headless:
         if args.json:
             json.dump(summary, sys.stdout, indent=2)
@@ -77,7 +78,10 @@ def run_demo(args) -> int:
         else:
             print(f"demo session: {summary['session']}\nground truth: {summary['truth']}\n"
                   f"takes: {', '.join(summary['takes'])} ({summary['cameras']} cameras, "
-                  f"{summary['resolution']})\nopen it with: studio demo (or load {session})")
+                  f"{summary['resolution']})")
+            print(f"radiometric calibration ({session / 'calibration' / 'radiometric'}):")
+            print(summary["calibration"]["table"])
+            print(f"open it with: studio demo (or File → Open session… {session})")
         return 0
     from studio.cli.gui import open_gui
 
@@ -94,6 +98,28 @@ def open_in_window(window, session: Path) -> None:
     else:
         window.statusBar().showMessage(f"Demo session: {session}")
     window.setWindowTitle(f"{window.windowTitle()} — demo")
+
+
+def _calibrate(session: Path, quiet: bool) -> dict:
+    """Radiometric calibration of the demo session's cameras, once (reused while stored)."""
+    from studio.calibration import store
+    from studio.calibration.pipeline import calibrate_session
+    from studio.cli.calibrate import _table
+    from studio.cli.progress import run_with_progress
+    from studio.session import Session
+
+    try:
+        cals = store.load_calibrations(session)
+    except store.CalibrationStoreError:
+        cals = {}
+    if len(cals) < len(Session.open(session).manifest.rig.cameras):
+        run = run_with_progress(calibrate_session, session, desc="demo: radiometric calibration", quiet=quiet)
+        rows, errors = run.summary_rows(), run.errors
+    else:
+        rows = [{"camera": c, "status": "calibrated", "patches": int(cal.patches.used.sum()),
+                 **{k: round(float(v), 4) for k, v in cal.stats.items()}} for c, cal in cals.items()]
+        errors = {}
+    return {"cameras": rows, "errors": errors, "table": _table(rows, store.load_thresholds(session))}
 
 
 def _summary(folder: Path, made) -> dict:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from PySide6.QtCore import QByteArray, QSettings, Qt
 from PySide6.QtGui import QAction, QKeySequence
-from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QMessageBox, QWidget
+from PySide6.QtWidgets import QDockWidget, QFileDialog, QLabel, QMainWindow, QMessageBox, QWidget
 
 from studio import __version__
 from studio.engine import Engine
@@ -37,6 +37,12 @@ class MainWindow(QMainWindow):
         hint = QLabel("")
         hint.setMaximumSize(0, 0)
         self.setCentralWidget(hint)
+        file_menu = self.menuBar().addMenu("&File")
+        open_action = QAction("Open session…", self)
+        open_action.setShortcut(QKeySequence.StandardKey.Open)
+        open_action.triggered.connect(self._choose_session)
+        file_menu.addAction(open_action)
+        self.session_path = None
         self._view_menu = self.menuBar().addMenu("&View")
         specs = panels if panels is not None else PANELS
         for spec in specs:
@@ -79,6 +85,34 @@ class MainWindow(QMainWindow):
         self._view_menu.addAction(toggle)
         self.panels[spec.key] = widget
         self.docks[spec.key] = dock
+
+    # -- sessions ------------------------------------------------------------------------------
+    def open_session(self, path) -> bool:
+        """Open a capture session folder: validate it, then hand it to every panel that has an
+        ``open_session(path)`` (the calibration review, say). A session that does not validate
+        gets an error box naming its problems and changes nothing."""
+        from pathlib import Path
+
+        from studio.session import Session, SessionError
+
+        try:
+            session = Session.open(path, check_files=False)
+        except (SessionError, FileNotFoundError, ValueError) as exc:
+            self.show_error("Cannot open session", str(exc).splitlines()[0], str(exc))
+            return False
+        self.session_path = Path(session.root)
+        for widget in self.panels.values():
+            opener = getattr(widget, "open_session", None)
+            if callable(opener):
+                opener(self.session_path)
+        self.setWindowTitle(f"Six-primary studio {__version__} — {session.manifest.name}")
+        self.statusBar().showMessage(f"Session {session.manifest.name}: {self.session_path}")
+        return True
+
+    def _choose_session(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Open session folder")
+        if folder:
+            self.open_session(folder)
 
     # -- layout --------------------------------------------------------------------------------
     def restore_layout(self) -> bool:

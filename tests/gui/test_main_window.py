@@ -64,3 +64,17 @@ def test_job_failure_reaches_the_gui_thread(main_window, qtbot):
     qtbot.waitUntil(lambda: "corrupt texture" in row.message.text(), timeout=5000)
     assert row.state.text() == "failed"
     assert "RuntimeError" in row.message.toolTip()
+
+
+def test_open_session_reaches_the_panels_and_refuses_a_broken_one(main_window, tmp_path):
+    from studio.session import Manifest, Session
+    from tests.session.conftest import make_rig
+
+    seen = []
+    main_window.panels["activity"].open_session = seen.append     # any panel may take sessions
+    assert not main_window.open_session(tmp_path / "nowhere")
+    assert main_window.last_error[0] == "Cannot open session" and main_window.session_path is None
+    root = Session.create(tmp_path / "s", Manifest("monday shoot", make_rig())).root
+    assert main_window.open_session(root)
+    assert seen == [root] and main_window.session_path == root
+    assert "monday shoot" in main_window.windowTitle()

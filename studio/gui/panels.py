@@ -37,4 +37,6 @@ PANELS: list[PanelSpec] = [
               Qt.DockWidgetArea.BottomDockWidgetArea, "Ctrl+0"),
     PanelSpec("rig", "Rig control", "studio.gui.rig_panel:RigPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+1", tab_with="inspector"),
+    PanelSpec("calibration", "Calibration review", "studio.gui.calibration.panel:CalibrationPanel",
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+3", tab_with="inspector"),
 ]

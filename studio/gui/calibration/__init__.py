@@ -1,0 +1,1 @@
+"""The calibration review panel: supervisors judge each camera's radiometric calibration."""

@@ -1,0 +1,559 @@
+"""The calibration review panel: supervisors judge each camera's radiometric calibration.
+
+Left: the rig's cameras with pass/warn/fail badges against editable thresholds, and the
+accept/reject decision. Right, per camera: the response curves with ±1σ bands (or one channel
+compared across cameras), the chart with captured vs reconstructed swatches and held-out ΔE laid
+out on it, the tone curve with its samples, residual diagnostics, the sortable patch table with the
+statistics beside the baselines, and the manual-corner view. Excluding or including a patch
+(table checkbox, Del/Ins, context menu, or a click on the chart) re-solves that camera in the
+engine at once and stores the result; several quick clicks coalesce into one more re-solve.
+
+Every file access and every fit runs in the engine (:mod:`studio.gui.calibration.steps`); the
+panel only reacts on the GUI thread. Errors (no calibrations, a damaged file, a missing video)
+are shown in the banner above the views and never raise out of a slot.
+
+Scriptable API (used by tests and the lead's code): :meth:`open_session`, :meth:`select_camera`,
+:meth:`toggle_patch`, :meth:`exclude_patches`, :meth:`resolve`, :meth:`review`,
+:meth:`set_thresholds`, :meth:`save_thresholds`, :meth:`load_chart_frame`, :meth:`save_corners`,
+:meth:`export_report`; the signals below tell when the asynchronous steps end.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtGui import QKeySequence, QShortcut
+from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QProgressBar, QPushButton,
+                               QSplitter, QTabWidget, QVBoxLayout, QWidget)
+
+from studio.calibration.result import CameraCalibration, Thresholds
+from studio.gui.calibration import steps
+from studio.gui.calibration.camera_list import CameraList
+from studio.gui.calibration.chart_view import ChartView
+from studio.gui.calibration.checks import CameraChecks, camera_checks
+from studio.gui.calibration.corners import CornerPicker
+from studio.gui.calibration.patch_table import TOGGLEABLE, PatchTableView
+from studio.gui.calibration.residual_plot import ResidualPlot
+from studio.gui.calibration.response_plot import ResponsePlot
+from studio.gui.calibration.review_box import ReviewBox
+from studio.gui.calibration.stats_view import StatsView
+from studio.gui.calibration.thresholds_editor import ThresholdsEditor
+from studio.gui.calibration.tone_plot import TonePlot
+
+TITLE = "Calibration review"
+
+
+def _splitter(orientation, *widgets, sizes=None) -> QSplitter:
+    s = QSplitter(orientation)
+    for w in widgets:
+        s.addWidget(w)
+    if sizes:
+        s.setSizes(sizes)
+    return s
+
+
+class CalibrationPanel(QWidget):
+    """The panel. ``solver(cal, excluded) -> CameraCalibration`` re-fits a camera (default: the
+    pipeline's ``resolve``, imported lazily)."""
+
+    session_loaded = Signal(str)
+    resolved = Signal(str)              # camera whose re-solve was stored
+    review_saved = Signal(str, str)     # camera, status
+    thresholds_saved = Signal()
+    frame_loaded = Signal(str, str)     # camera, chart
+    corners_saved = Signal(str, str)    # camera, chart
+    report_written = Signal(str)
+    step_failed = Signal(str)
+
+    def __init__(self, window, solver: steps.Solver | None = None):
+        super().__init__()
+        self.window = window
+        self.solver: steps.Solver = solver or steps.default_solver
+        self.root: Path | None = None
+        self.session = None
+        self.cals: dict[str, CameraCalibration] = {}
+        self.errors: dict[str, str] = {}
+        self.thresholds = Thresholds()
+        self.checks: dict[str, CameraChecks] = {}
+        self.camera: str | None = None
+        self.wanted: dict[str, set[str]] = {}   # camera → patches the supervisor wants excluded
+        self._jobs: dict[str, object] = {}      # slot ("resolve" / "io") → running JobBridge
+        self._resolving: str | None = None
+        self._again: set[str] = set()           # cameras whose exclusions changed mid re-solve
+        self._report = None                     # (path, snapshot, image generator) while rendering
+        self._report_timer = QTimer(self)
+        self._report_timer.timeout.connect(self._report_step)
+        self._build()
+        self._set_message("Open a session (Ctrl+O) to review its radiometric calibrations.")
+
+    # -- layout ------------------------------------------------------------------------------
+    def _build(self) -> None:
+        self.open_button = QPushButton("Open session…")
+        self.open_button.setToolTip("Open a capture session folder — Ctrl+O")
+        self.open_button.clicked.connect(self._open_dialog)
+        self.session_label = QLabel("no session")
+        self.resolve_button = QPushButton("Re-solve")
+        self.resolve_button.setToolTip("Re-fit the selected camera with its current exclusions — Ctrl+R")
+        self.resolve_button.clicked.connect(lambda: self.resolve())
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setToolTip("Stop the running step; nothing is saved — Esc")
+        self.cancel_button.clicked.connect(self.cancel)
+        self.export_button = QPushButton("Export report…")
+        self.export_button.setToolTip("Write an HTML report with every camera's plots — Ctrl+E")
+        self.export_button.clicked.connect(self._export_dialog)
+        self.progress = QProgressBar()
+        self.progress.setRange(0, 1000)
+        self.progress.setFormat("idle")
+        self.progress.setTextVisible(True)
+        self.progress.setFixedWidth(300)
+        bar = QHBoxLayout()
+        bar.addWidget(self.open_button)
+        bar.addWidget(self.session_label, 1)
+        for w in (self.resolve_button, self.cancel_button, self.export_button, self.progress):
+            bar.addWidget(w)
+        self.banner = QLabel("")
+        self.banner.setWordWrap(True)
+        self.banner.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+
+        self.camera_list = CameraList()
+        self.camera_list.camera_selected.connect(self.select_camera)
+        self.thresholds_editor = ThresholdsEditor()
+        self.thresholds_editor.changed.connect(self.set_thresholds)
+        self.thresholds_editor.save_requested.connect(lambda t: self.save_thresholds(t))
+        self.review_box = ReviewBox()
+        self.review_box.decided.connect(self.review)
+        left = QWidget()
+        ll = QVBoxLayout(left)
+        ll.setContentsMargins(0, 0, 0, 0)
+        ll.addWidget(QLabel("<b>Cameras</b> (select one to review; badges against the thresholds below)"))
+        ll.addWidget(self.camera_list)
+        self.stats_view = StatsView()
+        ll.addWidget(self.stats_view, 1)
+        ll.addWidget(self.thresholds_editor)
+        ll.addWidget(self.review_box)
+        left.setMinimumWidth(560)
+
+        self.response_plot = ResponsePlot()
+        self.chart_view = ChartView()
+        self.chart_view.patch_clicked.connect(self.toggle_patch)
+        self.tone_plot = TonePlot()
+        self.residual_plot = ResidualPlot()
+        top = _splitter(Qt.Orientation.Horizontal, self.response_plot, self.chart_view, sizes=[500, 600])
+        bottom = _splitter(Qt.Orientation.Horizontal, self.tone_plot, self.residual_plot, sizes=[500, 600])
+        overview = _splitter(Qt.Orientation.Vertical, top, bottom, sizes=[470, 430])
+        self.patch_table = PatchTableView()
+        self.patch_table.exclusion_requested.connect(self.exclude_patches)
+        self.patch_table.patch_selected.connect(self.chart_view.select_patch)
+        self.corner_picker = CornerPicker()
+        self.corner_picker.frame_requested.connect(self.load_chart_frame)
+        self.corner_picker.save_requested.connect(self.save_corners)
+        self.corner_picker.forget_requested.connect(lambda cam, chart: self.save_corners(cam, chart, None))
+        self.tabs = QTabWidget()
+        self.tabs.addTab(overview, "Overview")
+        self.tabs.addTab(self.patch_table, "Patches")
+        self.tabs.addTab(self.corner_picker, "Chart corners")
+
+        split = _splitter(Qt.Orientation.Horizontal, left, self.tabs, sizes=[560, 1040])
+        split.setStretchFactor(1, 1)
+        lay = QVBoxLayout(self)
+        lay.addLayout(bar)
+        lay.addWidget(self.banner)
+        lay.addWidget(split, 1)
+        for seq, fn in (("Ctrl+O", self._open_dialog), ("Ctrl+R", self.resolve), ("Ctrl+E", self._export_dialog),
+                        ("Escape", self.cancel)):
+            sc = QShortcut(QKeySequence(seq), self)
+            sc.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
+            sc.activated.connect(fn)
+        self._update_buttons()
+
+    # -- session -----------------------------------------------------------------------------
+    def open_session(self, path: str | Path) -> None:
+        """Read a session's calibrations in the engine (``session_loaded`` when shown)."""
+        self._set_message(f"Opening {path}…")
+        self._submit("io", steps.load_session, Path(path), name=f"open {Path(path).name}",
+                     on_done=self._session_ready)
+
+    def _session_ready(self, loaded: steps.LoadedSession) -> None:
+        self.root, self.session, self.cals, self.errors = loaded.root, loaded.session, loaded.cals, loaded.errors
+        self.wanted = {cam: set(cal.excluded) for cam, cal in self.cals.items()}
+        self._again.clear()
+        self.thresholds = loaded.thresholds
+        self.thresholds_editor.set_thresholds(loaded.thresholds)
+        m = self.session.manifest
+        self.session_label.setText(f"<b>{m.name}</b> — {self.root} · {len(self.cals)} of "
+                                   f"{len(m.rig.cameras)} cameras calibrated")
+        problems = [f"{cam}: {msg}" for cam, msg in self.errors.items()]
+        problems += [e for e in (loaded.threshold_error, loaded.corner_error) if e]
+        if not self.cals and not self.errors:
+            self._set_message(f"No radiometric calibrations in this session yet. Run "
+                              f"<code>studio calibrate radiometric {self.root}</code>, then open it again.", "warn")
+        elif problems:
+            self._set_message("Some files could not be read (the other cameras are shown):<br>"
+                              + "<br>".join(problems), "error")
+        else:
+            self._set_message("")
+        sources: dict[str, list[str]] = {}
+        for capture in m.calibration.charts:
+            for cam in capture.videos:
+                sources.setdefault(cam, []).append(capture.chart)
+        self.corner_picker.set_sources(sources, loaded.corners, self._detected_corners())
+        self.camera = None
+        self._refresh_checks()
+        first = next(iter(self.cals), None)
+        if first is not None:
+            self.select_camera(first)
+        else:
+            self._show_camera()
+        self.session_loaded.emit(str(self.root))
+
+    def _detected_corners(self) -> dict[str, dict[str, np.ndarray]]:
+        out: dict[str, dict[str, np.ndarray]] = {}
+        for cam, cal in self.cals.items():
+            for chart, det in cal.detections.items():
+                c = np.asarray(det.get("corners", []), float) if isinstance(det, dict) else np.empty(0)
+                if c.shape == (4, 2):
+                    out.setdefault(cam, {})[chart] = c
+        return out
+
+    def filters(self) -> dict[str, str | None]:
+        return {c.id: c.filter for c in self.session.manifest.rig.cameras} if self.session else {}
+
+    def camera_rows(self) -> list[tuple[str, str]]:
+        """(camera, ``short|full`` description) of every rig camera, in rig order."""
+        if self.session is None:
+            return []
+        return [(c.id, f"{c.pair}{c.side[0].upper()} {'filtered' if c.filter else 'clear'}|pair {c.pair} {c.side}, "
+                 f"{c.filter or 'no filter'}") for c in self.session.manifest.rig.cameras]
+
+    # -- selection and display ---------------------------------------------------------------
+    def select_camera(self, camera: str) -> None:
+        if camera not in self.cals:
+            self._set_message(self.errors.get(camera, f"{camera} has no radiometric calibration yet; run "
+                                              f"studio calibrate radiometric {self.root} --camera {camera}"), "warn")
+            return
+        self.camera = camera
+        if self.camera_list.current_camera() != camera:
+            self.camera_list.select(camera, emit=False)
+        self._show_camera()
+
+    def pending(self, camera: str | None = None) -> set[str]:
+        """Patches whose exclusion the supervisor changed and whose re-solve has not been stored."""
+        cam = camera or self.camera
+        if cam not in self.cals:
+            return set()
+        p = self.cals[cam].patches
+        stored = {p.key(i) for i, f in enumerate(p.flag) if f == "excluded"}
+        return self.wanted.get(cam, set()) ^ stored
+
+    def _refresh_checks(self) -> None:
+        self.checks = {cam: camera_checks(cal, self.thresholds) for cam, cal in self.cals.items()}
+        rows = [(cam, desc, self.checks.get(cam), self.cals[cam].review.status if cam in self.cals else "")
+                for cam, desc in self.camera_rows()]
+        self.camera_list.set_rows(rows)
+        self.camera_list.fit_rows()
+
+    def _show_camera(self) -> None:
+        cal = self.cals.get(self.camera)
+        outliers = set(self.checks[self.camera].outliers) if cal is not None else set()
+        pending = self.pending()
+        self.chart_view.set_calibration(cal, self.thresholds, outliers, pending)
+        self.patch_table.set_calibration(cal, outliers, pending)
+        self.response_plot.set_data(self.cals, self.camera, self.filters())
+        self.tone_plot.set_calibration(cal, self.thresholds)
+        self.residual_plot.set_calibration(cal, self.thresholds)
+        self.stats_view.set_calibration(cal)
+        self.review_box.show_review(self.camera, cal.review if cal is not None else None)
+        self._update_buttons()
+
+    def set_thresholds(self, thresholds: Thresholds) -> None:
+        """Apply thresholds to the badges and views now (not saved: see :meth:`save_thresholds`)."""
+        self.thresholds = thresholds
+        if self.thresholds_editor.thresholds() != thresholds:
+            self.thresholds_editor.set_thresholds(thresholds)
+        self._refresh_checks()
+        if self.camera in self.cals:
+            self._show_camera()
+
+    def save_thresholds(self, thresholds: Thresholds | None = None) -> None:
+        """Store the thresholds in the session (``thresholds_saved`` when written)."""
+        if self.root is None:
+            self._fail("open a session first")
+            return
+        if thresholds is not None:
+            self.set_thresholds(thresholds)
+        self._submit("io", steps.save_thresholds, self.root, self.thresholds, name="save thresholds",
+                     on_done=lambda _t: (self._set_message("Thresholds saved in the session.", "ok"),
+                                         self.thresholds_saved.emit()))
+
+    # -- exclusions and re-solve -------------------------------------------------------------
+    def toggle_patch(self, key: str) -> None:
+        """Exclude a used patch or include an excluded one (then re-solve)."""
+        cam = self.camera
+        if cam is None:
+            return
+        self.exclude_patches([key], key not in self.wanted.get(cam, set()))
+
+    def exclude_patches(self, keys: list[str], exclude: bool = True) -> None:
+        """Exclude (or include) patches of the selected camera and re-solve it in the engine."""
+        cam = self.camera
+        if cam not in self.cals:
+            return
+        p = self.cals[cam].patches
+        flags = {p.key(i): f for i, f in enumerate(p.flag)}
+        bad = [k for k in keys if flags.get(k) not in TOGGLEABLE]
+        if bad:
+            self._set_message(f"{', '.join(bad)}: left out by the measurement ({flags.get(bad[0], 'unknown')}); "
+                              "re-measure the chart to use it.", "warn")
+            keys = [k for k in keys if k not in bad]
+        if not keys:
+            return
+        wanted = self.wanted.setdefault(cam, set())
+        (wanted.update if exclude else wanted.difference_update)(keys)
+        self._show_camera()
+        self.resolve(cam)
+
+    def resolve(self, camera: str | None = None) -> None:
+        """Re-fit ``camera`` (default: the selected one) without its excluded patches, store it,
+        show it (``resolved`` when done). While one runs, a further request is queued."""
+        cam = camera or self.camera
+        if cam not in self.cals:
+            return
+        if "resolve" in self._jobs:
+            self._again.add(cam)
+            self.progress.setFormat(f"re-solve of {cam} queued…")
+            return
+        excluded = sorted(self.wanted.get(cam, set()))
+        self._resolving = cam
+        self._submit("resolve", steps.resolve_camera, self.root, self.cals[cam], excluded, self.solver,
+                     name=f"re-solve {cam}", on_done=self._resolved)
+
+    def _resolved(self, cal: CameraCalibration) -> None:
+        cam = cal.camera
+        self.cals[cam] = cal
+        self._resolving = None
+        self._refresh_checks()
+        if cam == self.camera:
+            self._show_camera()
+        s = cal.stats
+        self._set_message(f"{cam} re-solved without {len(cal.excluded)} patches and saved: held-out ΔE₀₀ median "
+                          f"{s.get('heldout_median_de', float('nan')):.2f}, p95 {s.get('heldout_p95_de', float('nan')):.2f}. "
+                          "Review it again.", "ok")
+        self.resolved.emit(cam)
+        self._next_resolve()
+
+    def _next_resolve(self) -> None:
+        while self._again:
+            cam = self._again.pop()
+            if cam in self.cals and self.wanted.get(cam, set()) != set(self.cals[cam].excluded):
+                self.resolve(cam)
+                return
+
+    # -- review ------------------------------------------------------------------------------
+    def review(self, status: str, reviewer: str = "", note: str = "", camera: str | None = None) -> None:
+        """Record ``accepted`` / ``rejected`` for a camera (``review_saved`` when stored)."""
+        cam = camera or self.camera
+        if cam not in self.cals:
+            self._fail("select a calibrated camera to review")
+            return
+        if cam == self._resolving or self.pending(cam):
+            self._fail(f"{cam} is being re-solved; review the new fit once it is shown")
+            return
+        if not reviewer:
+            self._fail("enter the reviewer's name before accepting or rejecting")
+            return
+
+        def done(cal):
+            self.cals[cal.camera] = cal
+            self._refresh_checks()
+            if cal.camera == self.camera:
+                self.review_box.show_review(cal.camera, cal.review)
+            self._set_message(f"{cal.camera} {status} by {reviewer}.", "ok")
+            self.review_saved.emit(cal.camera, status)
+
+        self._submit("io", steps.save_review, self.root, cam, status, reviewer, note, name=f"review {cam}",
+                     on_done=done)
+
+    # -- manual corners ----------------------------------------------------------------------
+    def load_chart_frame(self, camera: str, chart: str) -> None:
+        """Read a frame of ``camera``'s ``chart`` footage for the corner view (``frame_loaded``)."""
+        if self.session is None:
+            return
+        capture = next((c for c in self.session.manifest.calibration.charts
+                        if c.chart == chart and camera in c.videos), None)
+        if capture is None:
+            self._fail(f"{camera} has no {chart} footage in this session")
+            return
+        path = self.session.path(capture.videos[camera].path)
+
+        def done(frame):
+            self.corner_picker.set_frame(camera, chart, frame)
+            self.frame_loaded.emit(camera, chart)
+
+        self._submit("io", steps.read_chart_frame, path, name=f"read {camera} {chart} frame", on_done=done)
+
+    def save_corners(self, camera: str, chart: str, corners) -> None:
+        """Store (``None``: forget) manual corners (4, 2) for the pipeline's next run."""
+        if self.root is None:
+            return
+
+        def done(all_corners):
+            self.corner_picker.saved = all_corners
+            self.corner_picker._update_overlay()
+            what = "saved; the next calibration run uses them" if corners is not None else "forgotten"
+            self._set_message(f"{camera}'s {chart} corners {what}.", "ok")
+            self.corners_saved.emit(camera, chart)
+
+        self._submit("io", steps.save_corners, self.root, camera, chart, corners,
+                     name=f"save {camera} corners", on_done=done)
+
+    # -- report ------------------------------------------------------------------------------
+    def export_report(self, path: str | Path) -> None:
+        """Write the HTML report to ``path`` (``report_written(path)`` when on disk).
+
+        The plots are drawn one per event-loop turn (Qt widgets live on the GUI thread, so this
+        part cannot go to the engine; in small steps the GUI stays responsive), then the file is
+        written in the engine."""
+        from studio.gui.calibration import report
+
+        if self.session is None or not self.cals:
+            self._fail("open a session with calibrations before exporting a report")
+            return
+        if self._report is not None:
+            self._fail("a report is already being rendered")
+            return
+        snapshot = (dict(self.cals), self.thresholds, self.filters(), self.camera_rows())
+        self._report = (Path(path), snapshot, report.render_images(*snapshot[:3]))
+        self._update_buttons()
+        self._report_timer.start(0)
+
+    def _report_step(self) -> None:
+        from studio.gui.calibration import report
+
+        path, (cals, thresholds, filters, cameras), gen = self._report
+        try:
+            fraction, message = next(gen)
+            self.progress.setValue(int(fraction * 900))
+            self.progress.setFormat(f"{message}  %p%")
+            return
+        except StopIteration as stop:
+            comparison, images = stop.value
+        except Exception as exc:   # a plot that cannot be drawn must not leave the panel stuck
+            import traceback
+
+            self._report_timer.stop()
+            self._report = None
+            self._update_buttons()
+            self._fail(f"could not render the report: {exc}", traceback.format_exc())
+            return
+        self._report_timer.stop()
+        self._report = None
+        m = self.session.manifest
+        text = report.build_report(m.name, str(self.root), report.sections_for(cameras, cals, thresholds, images),
+                                   thresholds, comparison, m.source)
+
+        def done(out):
+            self._set_message(f"Report written to {out}", "ok")
+            self.report_written.emit(str(out))
+
+        self._submit("io", steps.write_report, path, text, name=f"write {path.name}", on_done=done)
+
+    # -- dialogs -----------------------------------------------------------------------------
+    def _open_dialog(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Open capture session")
+        if folder:
+            self.open_session(folder)
+
+    def _export_dialog(self) -> None:
+        if self.session is None:
+            return
+        default = str(self.root / "calibration" / "radiometric" / "review.html")
+        path, _ = QFileDialog.getSaveFileName(self, "Export calibration report", default, "HTML (*.html)")
+        if path:
+            self.export_report(path)
+
+    # -- engine plumbing ---------------------------------------------------------------------
+    def _submit(self, slot: str, fn, *args, name: str, on_done) -> None:
+        if slot in self._jobs:
+            self._fail(f"wait for “{self._jobs[slot].job.name}” to finish (or cancel it with Esc)")
+            return
+        bridge = self.window.engine_bridge.create(fn, *args, name=name)
+        self._jobs[slot] = bridge
+        self.progress.setValue(0)
+        self.progress.setFormat(f"{name}: %p%")
+        bridge.progressed.connect(lambda f, m: (self.progress.setValue(int(f * 1000)),
+                                                self.progress.setFormat(f"{m or name}  %p%")))
+        bridge.finished.connect(lambda value: self._job_ended(slot, bridge, on_done, value))
+        bridge.failed.connect(lambda msg, tb: self._job_ended(slot, bridge, None, None, f"{name} failed: {msg}", tb))
+        bridge.cancelled.connect(lambda: self._job_ended(slot, bridge, None, None, cancelled=name))
+        self._update_buttons()
+        self.window.engine_bridge.start(bridge)
+
+    def _job_ended(self, slot, bridge, on_done, value, error: str = "", details: str = "", cancelled: str = ""):
+        if self._jobs.get(slot) is bridge:
+            del self._jobs[slot]
+        if slot == "resolve":
+            self._resolving = None
+        self._update_buttons()
+        if error:
+            self.progress.setFormat("failed")
+            self._fail(error, details)
+            if slot == "resolve":   # show the stored state again: the failed exclusions stay pending
+                self._show_camera()
+        elif cancelled:
+            self.progress.setFormat(f"{cancelled} cancelled")
+            self._set_message(f"{cancelled} cancelled; nothing was saved.", "warn")
+            if slot == "resolve":
+                self._show_camera()
+        else:
+            self.progress.setValue(1000)
+            self.progress.setFormat(f"{bridge.job.name}: done in {bridge.job.elapsed:.2f} s")
+            try:
+                on_done(value)
+            except Exception as exc:   # a slot must never take the GUI down; say what went wrong
+                import traceback
+
+                self._fail(f"{bridge.job.name}: could not show the result ({exc})", traceback.format_exc())
+        if slot == "resolve" and "resolve" not in self._jobs:
+            self._next_resolve()
+
+    def _update_buttons(self) -> None:
+        have = self.camera in self.cals
+        self.resolve_button.setEnabled(have and "resolve" not in self._jobs)
+        self.cancel_button.setEnabled(bool(self._jobs) or self._report is not None)
+        self.export_button.setEnabled(bool(self.cals) and self._report is None)
+        for b in (self.review_box.accept_button, self.review_box.reject_button):
+            b.setEnabled(have and "io" not in self._jobs)
+
+    def cancel(self) -> None:
+        if self._report is not None:
+            self._report_timer.stop()
+            self._report = None
+            self._set_message("report cancelled; nothing was written.", "warn")
+            self._update_buttons()
+        for bridge in list(self._jobs.values()):
+            bridge.job.cancel()
+        self._again.clear()
+        if self._jobs:
+            self.progress.setFormat("cancelling…")
+
+    def _set_message(self, html: str, kind: str = "info") -> None:
+        colours = {"info": "#bbbbbb", "ok": "#5fd08a", "warn": "#f0b54a", "error": "#ff7070"}
+        self.banner.setVisible(bool(html))
+        self.banner.setText(f"<span style='color:{colours[kind]}'>{html}</span>")
+        self.message = html
+
+    def _fail(self, message: str, details: str = "") -> None:
+        self._set_message(message, "error")
+        show = getattr(self.window, "show_error", None)
+        if show is not None and details:   # tracebacks go to a (non-modal) box; plain messages stay in the banner
+            show(TITLE, message, details)
+        self.step_failed.emit(message)
+
+    def shutdown(self) -> None:
+        """Called by the main window on close: stop any running step."""
+        self.cancel()
+
+
+__all__ = ["CalibrationPanel"]

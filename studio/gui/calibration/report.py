@@ -1,0 +1,220 @@
+"""The supervisor's report: one self-contained HTML file to file with the shoot.
+
+Summary table with badges, the thresholds used, a cross-camera comparison of the responses, then
+one section per camera (badges, statistics beside the baselines, detections, exclusions and
+outliers, review decision, plots, provenance). Plots are PNGs rendered from the panel's own
+widget classes (so the report shows exactly what the panel shows) and embedded as base64, so the
+file stands alone. Written atomically (:mod:`studio.session.atomic`).
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from PySide6.QtCore import QBuffer, QByteArray, QIODevice
+
+from studio import __version__
+from studio.calibration.result import CameraCalibration, Thresholds
+from studio.gui.calibration.checks import CHECKS, CameraChecks, camera_checks
+from studio.gui.calibration.stats_view import detections_text, format_value
+from studio.gui.calibration.style import BADGE_COLOURS, CHANNELS
+from studio.session.atomic import write_text_atomic
+
+PLOT_SIZE = (880, 420)
+
+
+@dataclass
+class CameraSection:
+    """What the report says about one camera."""
+
+
+    camera: str
+    description: str
+    cal: CameraCalibration | None
+    checks: CameraChecks | None
+    images: dict[str, bytes] = field(default_factory=dict)   # caption → PNG
+
+
+def png_bytes(widget, size=PLOT_SIZE) -> bytes:
+    """Render a widget (shown or not) at ``size`` to PNG bytes."""
+    widget.resize(*size)
+    pixmap = widget.grab()
+    data = QByteArray()
+    buf = QBuffer(data)
+    buf.open(QIODevice.OpenModeFlag.WriteOnly)
+    pixmap.save(buf, "PNG")
+    buf.close()
+    return bytes(data)
+
+
+def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, filters: dict[str, str | None]):
+    """Generator drawing the report's plots with the panel's widget classes, off screen.
+
+    Yields ``(fraction, message)`` after each image so the caller can return to the event loop
+    between images (the GUI stays responsive); its return value is ``(comparison images,
+    camera → images)``, each a caption → PNG dictionary.
+    """
+    from studio.gui.calibration.chart_view import ChartView
+    from studio.gui.calibration.checks import outlier_indices
+    from studio.gui.calibration.residual_plot import ResidualPlot
+    from studio.gui.calibration.response_plot import ResponsePlot
+    from studio.gui.calibration.tone_plot import TonePlot
+
+    response, chart, tone, residual = ResponsePlot(), ChartView(), TonePlot(), ResidualPlot()
+    total = 3 + sum(4 + len(set(cal.patches.chart)) for cal in cals.values())
+    done = 0
+    try:
+        comparison: dict[str, bytes] = {}
+        response.set_data(cals, None, filters)
+        for c, name in enumerate(CHANNELS):
+            response.compare(c, "all cameras", normalise=True)
+            comparison[f"{name} channel of every camera (normalised)"] = png_bytes(response)
+            done += 1
+            yield done / total, f"report: {name} channel of every camera"
+        response.mode.setCurrentText("This camera")
+        per_camera: dict[str, dict[str, bytes]] = {}
+        for cam, cal in cals.items():
+            images = per_camera.setdefault(cam, {})
+            response.set_data(cals, cam, filters)
+            images["Spectral response ±1σ"] = png_bytes(response)
+            outliers = set(outlier_indices(cal, thresholds))
+            chart.set_calibration(cal, thresholds, outliers, set())
+            for name in dict.fromkeys(cal.patches.chart):
+                chart.show_chart(name)
+                images[f"{name}: captured vs reconstructed, held-out ΔE₀₀"] = png_bytes(chart)
+                done += 1
+                yield done / total, f"report: {cam} {name}"
+            tone.set_calibration(cal, thresholds)
+            images["Tone curve and its samples"] = png_bytes(tone)
+            residual.set_calibration(cal, thresholds)
+            images["Residuals"] = png_bytes(residual)
+            done += 3
+            yield done / total, f"report: {cam}"
+        return comparison, per_camera
+    finally:
+        for w in (response, chart, tone, residual):
+            w.deleteLater()
+
+
+def sections_for(cameras: list[tuple[str, str]], cals: dict[str, CameraCalibration], thresholds: Thresholds,
+                 images: dict[str, dict[str, bytes]]) -> list[CameraSection]:
+    """One section per rig camera (uncalibrated ones included, so the report shows what is missing)."""
+    return [CameraSection(cam, desc.partition("|")[2] or desc, cals.get(cam), camera_checks(cals[cam], thresholds) if cam in cals else None,
+                          images.get(cam, {})) for cam, desc in cameras]
+
+
+def _badge(text: str, badge: str) -> str:
+    colour = BADGE_COLOURS.get(badge, BADGE_COLOURS["none"])
+    return f"<span class='badge' style='background:{colour}'>{html.escape(text)}</span>"
+
+
+def _img(caption: str, png: bytes) -> str:
+    data = base64.b64encode(png).decode("ascii")
+    return (f"<figure><img alt='{html.escape(caption)}' src='data:image/png;base64,{data}'>"
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+
+
+def _thresholds_table(t: Thresholds) -> str:
+    rows = "".join(f"<tr><td>{html.escape(CHECKS[k][0])}</td><td>≤ {format_value(k, getattr(t, k)[0])}</td>"
+                   f"<td>≤ {format_value(k, getattr(t, k)[1])}</td></tr>"
+                   for k in ("heldout_median_de", "heldout_p95_de", "tone_rms", "response_uncertainty"))
+    from studio.gui.calibration.style import OUTLIER_SHARE
+
+    rows += (f"<tr><td>Outliers (share of used patches with held-out ΔE₀₀ &gt; {t.outlier_de:g})</td>"
+             f"<td>≤ {OUTLIER_SHARE[0] * 100:g} %</td><td>≤ {OUTLIER_SHARE[1] * 100:g} %</td></tr>")
+    return f"<table><tr><th>check</th><th>pass</th><th>warn</th></tr>{rows}</table><p>Above warn: fail.</p>"
+
+
+def _summary_table(sections: list[CameraSection]) -> str:
+    head = "".join(f"<th>{html.escape(CHECKS[k][0])}</th>" for k in CHECKS)
+    rows = []
+    for s in sections:
+        if s.checks is None:
+            rows.append(f"<tr><td><a href='#{s.camera}'>{s.camera}</a></td><td>{html.escape(s.description)}</td>"
+                        f"<td>{_badge('not calibrated', 'none')}</td>" + "<td>—</td>" * len(CHECKS) + "<td></td></tr>")
+            continue
+        cells = "".join(f"<td>{_badge(s.checks.text(k), s.checks.badges.get(k, 'none'))}</td>" for k in CHECKS)
+        r = s.cal.review
+        review = html.escape(r.status + (f" by {r.reviewer}" if r.reviewer else "") + (f", {r.time}" if r.time else ""))
+        rows.append(f"<tr><td><a href='#{s.camera}'>{s.camera}</a></td><td>{html.escape(s.description)}</td>"
+                    f"<td>{_badge(s.checks.overall.upper(), s.checks.overall)}</td>{cells}<td>{review}</td></tr>")
+    return (f"<table class='summary'><tr><th>camera</th><th>rig</th><th>overall</th>{head}<th>review</th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def _camera_section(s: CameraSection) -> str:
+    out = [f"<section id='{s.camera}'><h2>{s.camera} <small>{html.escape(s.description)}</small></h2>"]
+    if s.cal is None:
+        out.append("<p>No radiometric calibration stored for this camera.</p></section>")
+        return "".join(out)
+    cal, checks = s.cal, s.checks
+    out.append("<p>" + " ".join(_badge(f"{CHECKS[k][0]}: {checks.text(k)}", checks.badges.get(k, "none"))
+                                for k in CHECKS) + "</p>")
+    r = cal.review
+    out.append(f"<p><b>Review</b>: {html.escape(r.status)}{' by ' + html.escape(r.reviewer) if r.reviewer else ''}"
+               f"{', ' + html.escape(r.time) if r.time else ''}{' — ' + html.escape(r.note) if r.note else ''}</p>")
+    methods = list(cal.baselines)
+    keys = list(dict.fromkeys([*cal.stats, *[k for b in cal.baselines.values() for k in b]]))
+    head = "".join(f"<th>{html.escape(m)}</th>" for m in [cal.method, *methods])
+    body = "".join("<tr><td>" + html.escape(k) + "</td>" + "".join(
+        f"<td>{format_value(k, src[k]) if k in src else '—'}</td>" for src in [cal.stats, *cal.baselines.values()])
+        + "</tr>" for k in keys)
+    out.append(f"<table><tr><th>statistic</th>{head}</tr>{body}</table>")
+    outliers = [cal.patches.key(i) for i in checks.outliers]
+    out.append(f"<p><b>Method</b>: {html.escape(cal.method)}, α = {cal.alpha:g}. <b>Detections</b>: "
+               f"{html.escape(detections_text(cal))}.<br><b>Excluded by the supervisor</b>: "
+               f"{html.escape(', '.join(cal.excluded) or 'none')}.<br><b>Outliers</b>: "
+               f"{html.escape(', '.join(outliers) or 'none')}.</p>")
+    out.extend(_img(caption, png) for caption, png in s.images.items())
+    out.append("<details><summary>Provenance</summary><pre>"
+               + html.escape(json.dumps(cal.provenance, indent=1, ensure_ascii=False)) + "</pre></details></section>")
+    return "".join(out)
+
+
+CSS = """body{font-family:system-ui,sans-serif;margin:2em;color:#222;max-width:1100px}
+table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}
+th{background:#f0f0f0}.badge{color:#fff;border-radius:3px;padding:1px 6px;white-space:nowrap;margin-right:3px}
+figure{display:inline-block;margin:.5em}img{max-width:880px;border:1px solid #ccc}
+figcaption{font-size:90%;color:#555}section{border-top:2px solid #ddd;margin-top:2em}small{color:#777}"""
+
+
+def build_report(session_name: str, session_path: str, sections: list[CameraSection], thresholds: Thresholds,
+                 comparison: dict[str, bytes], source: dict | None = None) -> str:
+    """The report's HTML."""
+    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    calibrated = [s for s in sections if s.cal is not None]
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Radiometric calibration review — "
+             f"{html.escape(session_name)}</title><style>{CSS}</style></head><body>",
+             f"<h1>Radiometric calibration review — {html.escape(session_name)}</h1>",
+             f"<p>Session <code>{html.escape(session_path)}</code>; {len(calibrated)} of {len(sections)} cameras "
+             f"calibrated. Report generated {now} by six-primary studio {html.escape(__version__)}"
+             + (f"; session source: <code>{html.escape(json.dumps(source))}</code>" if source else "") + ".</p>",
+             "<h2>Summary</h2>", _summary_table(sections), "<h2>Thresholds used</h2>", _thresholds_table(thresholds)]
+    if comparison:
+        parts.append("<h2>Responses compared across cameras</h2>")
+        parts.extend(_img(c, png) for c, png in comparison.items())
+    parts.extend(_camera_section(s) for s in sections)
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def export_report(path: str | Path, session_name: str, session_path: str, cameras: list[tuple[str, str]],
+                  cals: dict[str, CameraCalibration], thresholds: Thresholds, filters: dict[str, str | None],
+                  source: dict | None = None) -> Path:
+    """Render and write the report in one go (scripts; the panel drives :func:`render_images`
+    step by step instead and writes in the engine). Returns the written path."""
+    gen = render_images(cals, thresholds, filters)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            comparison, images = stop.value
+            break
+    text = build_report(session_name, session_path, sections_for(cameras, cals, thresholds, images), thresholds,
+                        comparison, source)
+    return write_text_atomic(path, text)

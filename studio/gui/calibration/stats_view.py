@@ -1,0 +1,64 @@
+"""Summary statistics of a calibration beside its baselines (plain Tikhonov, pseudo-inverse…),
+the chart detections and the provenance, as the pipeline stored them."""
+
+from __future__ import annotations
+
+import json
+
+from PySide6.QtWidgets import (QHeaderView, QLabel, QTableWidget, QTableWidgetItem, QVBoxLayout,
+                               QWidget)
+
+from studio.calibration.result import CameraCalibration
+
+
+def format_value(key: str, value) -> str:
+    if not isinstance(value, (int, float)):
+        return str(value)
+    if key in ("tone_rms", "response_uncertainty"):
+        return f"{value * 100:.2f} %"
+    if float(value).is_integer() and abs(value) >= 1:
+        return f"{int(value)}"
+    return f"{value:.3g}" if abs(value) < 1e-2 else f"{value:.3f}"
+
+
+def detections_text(cal: CameraCalibration) -> str:
+    parts = []
+    for chart, d in cal.detections.items():
+        cost = d.get("cost")
+        parts.append(f"{chart}: {d.get('method', '?')}" + (f" (cost {cost:.3g})" if isinstance(cost, (int, float)) else ""))
+    return "; ".join(parts) or "none"
+
+
+class StatsView(QWidget):
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.table = QTableWidget(0, 1)
+        self.table.verticalHeader().setDefaultSectionSize(21)
+        self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        self.info = QLabel("")
+        self.info.setWordWrap(True)
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.addWidget(QLabel("<b>Statistics</b> (this fit beside the baselines)"))
+        lay.addWidget(self.table, 1)
+        lay.addWidget(self.info)
+
+    def set_calibration(self, cal: CameraCalibration | None) -> None:
+        if cal is None:
+            self.table.setRowCount(0)
+            self.info.setText("")
+            return
+        methods = list(cal.baselines)
+        keys = list(dict.fromkeys([*cal.stats, *[k for b in cal.baselines.values() for k in b]]))
+        self.table.setColumnCount(1 + len(methods))
+        self.table.setHorizontalHeaderLabels([cal.method, *methods])
+        self.table.setRowCount(len(keys))
+        self.table.setVerticalHeaderLabels(keys)
+        for r, key in enumerate(keys):
+            for c, source in enumerate([cal.stats, *[cal.baselines[m] for m in methods]]):
+                self.table.setItem(r, c, QTableWidgetItem(format_value(key, source[key]) if key in source else "—"))
+        prov = json.dumps(cal.provenance, ensure_ascii=False)
+        self.info.setText(f"<b>Detections</b>: {detections_text(cal)}<br><b>Excluded by supervisor</b>: "
+                          f"{', '.join(cal.excluded) or 'none'}<br><b>Provenance</b>: "
+                          f"<span style='font-size:8pt'>{prov[:600]}{'…' if len(prov) > 600 else ''}</span>")

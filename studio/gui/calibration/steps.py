@@ -1,0 +1,118 @@
+"""The calibration panel's engine steps: plain ``fn(ctx, ...)`` functions, no Qt.
+
+They run on the engine's worker threads (see :mod:`studio.engine.jobs`), so the panel never reads
+a video, re-fits a response or writes a file on the GUI thread.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from studio.calibration import store
+from studio.calibration.result import CameraCalibration, Review, Thresholds
+
+Solver = Callable[[CameraCalibration, list[str]], CameraCalibration]
+
+
+def default_solver(cal: CameraCalibration, excluded: list[str]) -> CameraCalibration:
+    """The pipeline's re-solve, imported when first used (the panel must open without it)."""
+    try:
+        from studio.calibration.pipeline import resolve
+    except ImportError as exc:
+        raise RuntimeError(f"re-solving needs studio.calibration.pipeline.resolve ({exc})") from None
+    return resolve(cal, excluded)
+
+
+@dataclass
+class LoadedSession:
+    root: Path
+    session: object                                  # studio.session.Session
+    cals: dict[str, CameraCalibration]
+    errors: dict[str, str]                           # camera → why its file could not be read
+    thresholds: Thresholds
+    threshold_error: str = ""
+    corners: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    corner_error: str = ""
+
+
+def load_session(ctx, path: str | Path) -> LoadedSession:
+    """Open a session and read every camera's calibration; a damaged file is reported for its
+    camera, and the others still load (the supervisor can review what is there)."""
+    from studio.session import Session
+
+    ctx.progress(0.05, "opening the session")
+    session = Session.open(path, check_files=False)
+    cams = session.manifest.rig.cameras
+    cals, errors = {}, {}
+    for k, cam in enumerate(cams):
+        ctx.progress(0.1 + 0.8 * k / max(len(cams), 1), f"reading {cam.id}'s calibration")
+        if not session.path(store.calibration_path(cam.id)).exists():
+            continue
+        try:
+            cals[cam.id] = store.load_calibration(session, cam.id)
+        except (ValueError, OSError) as exc:
+            errors[cam.id] = str(exc)
+    out = LoadedSession(session.root, session, cals, errors, Thresholds())
+    try:
+        out.thresholds = store.load_thresholds(session)
+    except (ValueError, OSError) as exc:
+        out.threshold_error = f"{exc} (using the default thresholds)"
+    try:
+        out.corners = store.manual_corners(session)
+    except (ValueError, OSError) as exc:
+        out.corner_error = str(exc)
+    return out
+
+
+def resolve_camera(ctx, root: Path, cal: CameraCalibration, excluded: list[str], solver: Solver) -> CameraCalibration:
+    """Re-fit ``cal`` without ``excluded`` and store it. The previous decision no longer applies
+    to the new fit, so the review goes back to pending (with a note of what it was)."""
+    ctx.progress(0.05, f"re-solving {cal.camera} without {len(excluded)} patch{'es' * (len(excluded) != 1)}")
+    new = solver(cal, sorted(excluded))
+    ctx.progress(0.9, f"saving {cal.camera}")   # a cancel before this point leaves the file as it was
+    new.excluded = sorted(excluded)
+    old = cal.review
+    note = (f"re-solved with {len(excluded)} excluded patches; previous decision: {old.status}"
+            + (f" by {old.reviewer}" if old.reviewer else ""))
+    new.review = Review("pending", "", "", note)
+    store.save_calibration(root, new)
+    ctx.progress(1.0, "saved")
+    return new
+
+
+def save_review(ctx, root: Path, camera: str, status: str, reviewer: str, note: str) -> CameraCalibration:
+    ctx.progress(0.5, f"recording the review of {camera}")
+    return store.set_review(root, camera, status, reviewer, note)
+
+
+def save_corners(ctx, root: Path, camera: str, chart: str, corners) -> dict:
+    ctx.progress(0.5, f"saving {camera}'s {chart} corners")
+    store.save_manual_corners(root, camera, chart, corners)
+    return store.manual_corners(root)
+
+
+def save_thresholds(ctx, root: Path, thresholds: Thresholds) -> Thresholds:
+    ctx.progress(0.5, "saving thresholds")
+    store.save_thresholds(root, thresholds)
+    return thresholds
+
+
+def read_chart_frame(ctx, path: Path) -> np.ndarray:
+    """The middle frame of a chart video as uint8 code values (what the camera recorded)."""
+    from studio.session.video import VideoReader
+
+    ctx.progress(0.2, f"reading {Path(path).name}")
+    with VideoReader(path) as reader:
+        return reader.read(len(reader) // 2)
+
+
+def write_report(ctx, path: Path, text: str) -> Path:
+    """Write the report's HTML atomically (a half-written report never replaces a good one)."""
+    from studio.session.atomic import write_text_atomic
+
+    ctx.progress(0.5, f"writing {Path(path).name}")
+    return write_text_atomic(path, text)

@@ -1,0 +1,64 @@
+"""Colours and display conversions shared by the calibration review widgets and the report.
+
+Badges use traffic-light colours that stay legible on the studio's dark background and on the
+report's white page; ΔE is mapped green → amber → red so the chart layout reads like the badges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6.QtGui import QColor
+
+from studio.gui.inspector.map_view import display_rgb
+
+BADGE_COLOURS = {"pass": "#2e9d57", "warn": "#d99a1e", "fail": "#d64541", "none": "#6b6b6b"}
+BADGE_ORDER = ("pass", "warn", "fail")
+CHANNEL_COLOURS = ("#ff5a5a", "#4fd26b", "#5a8cff")
+CHANNELS = ("R", "G", "B")
+FLAG_COLOURS = {"ok": None, "outlier": "#d64541", "excluded": "#808080", "saturated": "#b07cff",
+                "dark": "#4a4a8a"}
+BACKGROUND = "#1e1e1e"
+#: share of used patches flagged as outliers: pass ≤ 3 % (mrcal's advice), warn ≤ 10 %, else fail
+OUTLIER_SHARE = (0.03, 0.10)
+
+
+def worst(badges) -> str:
+    """The worst of some badges (``none`` when there are none)."""
+    present = [b for b in badges if b in BADGE_ORDER]
+    return max(present, key=BADGE_ORDER.index) if present else "none"
+
+
+def badge_colour(badge: str) -> QColor:
+    return QColor(BADGE_COLOURS.get(badge, BADGE_COLOURS["none"]))
+
+
+def de_colour(value: float, pass_max: float, fail_at: float) -> QColor:
+    """Green at 0, amber at ``pass_max``, red from ``fail_at`` (NaN: grey)."""
+    if not np.isfinite(value):
+        return QColor(BADGE_COLOURS["none"])
+    stops = [(0.0, QColor("#2e9d57")), (pass_max, QColor("#d9c21e")), (fail_at, QColor("#d64541"))]
+    if value >= fail_at:
+        return QColor(stops[-1][1])
+    for (x0, c0), (x1, c1) in zip(stops, stops[1:]):
+        if value <= x1:
+            t = 0.0 if x1 <= x0 else (value - x0) / (x1 - x0)
+            return QColor.fromRgbF(*(a + (b - a) * t for a, b in zip(c0.getRgbF()[:3], c1.getRgbF()[:3])))
+    return QColor(stops[-1][1])
+
+
+def swatch_colours(linear: np.ndarray, white: float) -> np.ndarray:
+    """(J, 3) linear white-balanced camera values → (J, 3) uint8 display RGB.
+
+    Scaled so that ``white`` (the brightest neutral patch's level) shows near display white; the
+    camera's RGB is shown as if it were linear sRGB, which is what a white-balanced camcorder
+    approximates — good enough to compare captured with reconstructed side by side.
+    """
+    scaled = np.asarray(linear, float) * (0.95 / max(float(white), 1e-6))
+    return np.round(display_rgb(scaled) * 255).astype(np.uint8)
+
+
+def white_level(observed: np.ndarray, neutral: np.ndarray) -> float:
+    """Level of the brightest neutral patch (the display scale of :func:`swatch_colours`)."""
+    obs = np.asarray(observed, float)
+    pool = obs[np.asarray(neutral, bool)] if np.any(neutral) else obs
+    return float(np.nanmax(pool.mean(axis=1))) if pool.size else 1.0

@@ -28,7 +28,7 @@ from studio.core import library
 from studio.core.spectra import WAVELENGTHS
 
 BAD_CAMERA = "cam6"
-CORRUPTED = ["colorchecker24/orange", "colorchecker24/cyan", "sg140/patch67", "sg140/patch120"]
+CORRUPTED = ["colorchecker24/orange", "colorchecker24/cyan", "sg140/patch9", "sg140/patch120"]
 W, H = 320, 240
 #: where the chart is in the test chart video of cam1 (TL, TR, BR, BL; image px)
 CHART_CORNERS = np.array([[52.0, 38.0], [268.0, 50.0], [262.0, 204.0], [58.0, 196.0]])

@@ -133,8 +133,9 @@ class PatchFilter(QSortFilterProxyModel):
         self.setSortRole(SORT_ROLE)
 
     def set_filter(self, kind: str, text: str) -> None:
+        self.beginFilterChange()   # Qt ≥ 6.9's replacement of invalidateFilter()
         self.kind, self.text = kind, text.lower()
-        self.invalidateFilter()
+        self.endFilterChange()
 
     def filterAcceptsRow(self, row, parent) -> bool:  # noqa: N802 (Qt API)
         m: PatchModel = self.sourceModel()

@@ -368,7 +368,7 @@ def test_screenshot_of_the_review(panel, qtbot, session, tmp_path):
     panel.select_camera(BAD_CAMERA)
     with qtbot.waitSignal(panel.resolved, timeout=30000):
         panel.toggle_patch("colorchecker24/orange")
-    panel.patch_table.view.selectRow(0)
+    panel.patch_table.view.selectRow(panel.patch_table.view_row("colorchecker24/cyan"))   # an outlier
     qtbot.wait(100)
     path = _save_shot(panel, "calibration-review.png", tmp_path)
     assert path.stat().st_size > 50_000

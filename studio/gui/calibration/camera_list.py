@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QBrush, QColor
-from PySide6.QtWidgets import QAbstractItemView, QHeaderView, QTableWidget, QTableWidgetItem
+from PySide6.QtGui import QBrush, QColor, QFont, QPen
+from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QStyle, QStyledItemDelegate, QStyleOptionViewItem,
+                               QTableWidget, QTableWidgetItem)
 
 from studio.gui.calibration.checks import CHECKS, CameraChecks
 from studio.gui.calibration.style import badge_colour
@@ -12,6 +13,23 @@ from studio.gui.calibration.style import badge_colour
 REVIEW_COLOURS = {"accepted": "#2e9d57", "rejected": "#d64541", "pending": "#9a9a9a"}
 COLUMNS = ["camera", "rig", "overall", *[CHECKS[k][3] for k in CHECKS], "review"]
 FIRST_CHECK = 3
+
+
+class _KeepColoursDelegate(QStyledItemDelegate):
+    """Paints selected cells as unselected ones (badge colours stay) with a frame above and below."""
+
+    def paint(self, painter, option, index) -> None:
+        opt = QStyleOptionViewItem(option)
+        selected = bool(opt.state & QStyle.StateFlag.State_Selected)
+        opt.state &= ~QStyle.StateFlag.State_Selected
+        super().paint(painter, opt, index)
+        if selected:
+            painter.save()
+            painter.setPen(QPen(QColor("#1f8fcf"), 3))
+            r = opt.rect
+            painter.drawLine(r.topLeft(), r.topRight())
+            painter.drawLine(r.bottomLeft(), r.bottomRight())
+            painter.restore()
 
 
 class CameraList(QTableWidget):
@@ -37,6 +55,9 @@ class CameraList(QTableWidget):
         self.cameras: list[str] = []
         self.checks: dict[str, CameraChecks | None] = {}
         self.itemSelectionChanged.connect(self._selected)
+        # the selected row keeps its badge colours (a selection fill would hide them); the camera
+        # cell of the selected row is marked instead (see _mark)
+        self.setItemDelegate(_KeepColoursDelegate(self))
 
     def set_rows(self, rows: list[tuple[str, str, CameraChecks | None, str]]) -> None:
         """``rows``: (camera id, rig description ``short|full``, its checks or None if uncalibrated,
@@ -75,7 +96,7 @@ class CameraList(QTableWidget):
     def fit_rows(self) -> None:
         """Height that shows every row without scrolling (a rig has eight cameras)."""
         h = self.horizontalHeader().height() + sum(self.rowHeight(r) for r in range(self.rowCount()))
-        self.setFixedHeight(h + 2 * self.frameWidth() + (self.horizontalScrollBar().height()
+        self.setFixedHeight(h + 2 * self.frameWidth() + 4 + (self.horizontalScrollBar().height()
                                                           if self.horizontalScrollBar().isVisible() else 0))
 
     def _badge_cell(self, row: int, col: int, text: str, badge: str, tip: str) -> None:
@@ -100,8 +121,20 @@ class CameraList(QTableWidget):
         self.blockSignals(not emit)
         self.selectRow(self.cameras.index(camera))
         self.blockSignals(False)
+        self._mark(camera)
+
+    def _mark(self, camera: str | None) -> None:
+        for r, cam in enumerate(self.cameras):
+            item = self.item(r, 0)
+            selected = cam == camera
+            item.setText(f"▶ {cam}" if selected else cam)
+            font = QFont(self.font())
+            font.setBold(selected)
+            item.setFont(font)
+            item.setBackground(QBrush(QColor("#3fd0ff" if selected else "#00000000")))
 
     def _selected(self) -> None:
         cam = self.current_camera()
+        self._mark(cam)
         if cam is not None:
             self.camera_selected.emit(cam)

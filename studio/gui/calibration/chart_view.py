@@ -182,7 +182,7 @@ class ChartCanvas(QWidget):
         p.fillRect(bar, g)
         p.setPen(QColor("#cccccc"))
         p.drawText(QRectF(bar.right() + 8, y - 4, w - bar.width() - 8, 18), Qt.AlignmentFlag.AlignLeft,
-                   f"held-out ΔE₀₀ 0 … {t.outlier_de:g}  ·  red frame: outlier  ·  ✕ excluded  ·  click: exclude/include")
+                   f"held-out ΔE₀₀ 0 … {t.outlier_de:g}  ·  red frame: outlier  ·  ✕ excluded")
 
     # -- interaction -------------------------------------------------------------------------
     def mousePressEvent(self, event) -> None:  # noqa: N802 (Qt API)
@@ -194,7 +194,8 @@ class ChartCanvas(QWidget):
         if e.type() == QEvent.Type.ToolTip:
             i = self.patch_at(QPointF(e.pos()))
             if i is None:
-                QToolTip.hideText()
+                QToolTip.showText(e.globalPos(), "click a patch to exclude or include it "
+                                  "(the camera is re-solved at once)", self)
             else:
                 pt = self.cal.patches
                 QToolTip.showText(e.globalPos(), (

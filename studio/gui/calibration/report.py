@@ -21,7 +21,7 @@ from PySide6.QtCore import QBuffer, QByteArray, QIODevice
 from studio import __version__
 from studio.calibration.result import CameraCalibration, Thresholds
 from studio.gui.calibration.checks import CHECKS, CameraChecks, camera_checks
-from studio.gui.calibration.stats_view import detections_text, format_value
+from studio.gui.calibration.stats_view import detections_text, format_value, label
 from studio.gui.calibration.style import BADGE_COLOURS, CHANNELS
 from studio.session.atomic import write_text_atomic
 
@@ -161,7 +161,7 @@ def _camera_section(s: CameraSection) -> str:
     methods = list(cal.baselines)
     keys = list(dict.fromkeys([*cal.stats, *[k for b in cal.baselines.values() for k in b]]))
     head = "".join(f"<th>{html.escape(m)}</th>" for m in [cal.method, *methods])
-    body = "".join("<tr><td>" + html.escape(k) + "</td>" + "".join(
+    body = "".join("<tr><td>" + html.escape(label(k)) + "</td>" + "".join(
         f"<td>{format_value(k, src[k]) if k in src else '—'}</td>" for src in [cal.stats, *cal.baselines.values()])
         + "</tr>" for k in keys)
     out.append(f"<table><tr><th>statistic</th>{head}</tr>{body}</table>")

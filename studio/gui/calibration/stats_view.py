@@ -11,6 +11,16 @@ from PySide6.QtWidgets import (QHeaderView, QLabel, QTableWidget, QTableWidgetIt
 from studio.calibration.result import CameraCalibration
 
 
+LABELS = {"heldout_median_de": "held-out ΔE₀₀ median", "heldout_p95_de": "held-out ΔE₀₀ p95",
+          "median_de": "fitted ΔE₀₀ median", "tone_rms": "tone-curve RMS", "rms": "RMS (linear value)",
+          "response_uncertainty": "response σ / peak (median)", "patches_used": "patches used"}
+
+
+def label(key: str) -> str:
+    """A statistic's name as a supervisor reads it (unknown keys as stored)."""
+    return LABELS.get(key, key.replace("_", " "))
+
+
 def format_value(key: str, value) -> str:
     if not isinstance(value, (int, float)):
         return str(value)
@@ -36,6 +46,7 @@ class StatsView(QWidget):
         self.table.verticalHeader().setDefaultSectionSize(21)
         self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        self.table.horizontalHeader().setStretchLastSection(True)
         self.info = QLabel("")
         self.info.setWordWrap(True)
         lay = QVBoxLayout(self)
@@ -54,7 +65,7 @@ class StatsView(QWidget):
         self.table.setColumnCount(1 + len(methods))
         self.table.setHorizontalHeaderLabels([cal.method, *methods])
         self.table.setRowCount(len(keys))
-        self.table.setVerticalHeaderLabels(keys)
+        self.table.setVerticalHeaderLabels([label(k) for k in keys])
         for r, key in enumerate(keys):
             for c, source in enumerate([cal.stats, *[cal.baselines[m] for m in methods]]):
                 self.table.setItem(r, c, QTableWidgetItem(format_value(key, source[key]) if key in source else "—"))

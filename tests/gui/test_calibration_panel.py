@@ -212,7 +212,7 @@ def test_resolve_runs_off_the_gui_thread_and_coalesces_quick_clicks(qtbot, windo
 
     def slow_solver(cal, excluded):          # the stand-in, made slow like a big real re-fit
         calls.append((threading.current_thread().name, list(excluded)))
-        time.sleep(0.8)
+        time.sleep(1.5)
         return stand_in_resolve(cal, excluded)
 
     panel = _panel(qtbot, window, slow_solver)
@@ -230,7 +230,7 @@ def test_resolve_runs_off_the_gui_thread_and_coalesces_quick_clicks(qtbot, windo
     timer.stop()
     assert len(calls) == 2                   # the first click's fit, then one for the other three
     assert all(name != threading.main_thread().name for name, _ in calls)
-    assert max(np.diff(ticks)) < 0.5         # the event loop kept turning
+    assert max(np.diff(ticks)) < 1.0         # the event loop kept turning (a fit on it would stall 1.5 s)
     assert store.load_calibration(session, BAD_CAMERA).excluded == sorted(CORRUPTED)
     assert not panel.checks[BAD_CAMERA].outliers or len(panel.checks[BAD_CAMERA].outliers) < 4
 

@@ -116,7 +116,7 @@ class ChartCanvas(QWidget):
         return None
 
     # -- painting ----------------------------------------------------------------------------
-    def paintEvent(self, event) -> None:  # noqa: N802 (Qt API)
+    def paintEvent(self, event) -> None:
         p = QPainter(self)
         p.setRenderHint(QPainter.RenderHint.Antialiasing)
         p.fillRect(self.rect(), QColor(BACKGROUND))
@@ -185,7 +185,7 @@ class ChartCanvas(QWidget):
                    f"held-out ΔE₀₀ 0 … {t.outlier_de:g}  ·  red frame: outlier  ·  ✕ excluded")
 
     # -- interaction -------------------------------------------------------------------------
-    def mousePressEvent(self, event) -> None:  # noqa: N802 (Qt API)
+    def mousePressEvent(self, event) -> None:
         i = self.patch_at(event.position())
         if i is not None and event.button() == Qt.MouseButton.LeftButton:
             self.patch_clicked.emit(self.cal.patches.key(i))

@@ -154,6 +154,8 @@ class CalibrationPanel(QWidget):
         self.tabs.addTab(overview, "Overview")
         self.tabs.addTab(self.patch_table, "Patches")
         self.tabs.addTab(self.corner_picker, "Chart corners")
+        self.tabs.currentChanged.connect(
+            lambda _i: self._corners_follow_camera() if self.tabs.currentWidget() is self.corner_picker else None)
 
         split = _splitter(Qt.Orientation.Horizontal, left, self.tabs, sizes=[560, 1040])
         split.setStretchFactor(1, 1)
@@ -224,8 +226,9 @@ class CalibrationPanel(QWidget):
         """(camera, ``short|full`` description) of every rig camera, in rig order."""
         if self.session is None:
             return []
-        return [(c.id, f"{c.pair}{c.side[0].upper()} {'filtered' if c.filter else 'clear'}|pair {c.pair} {c.side}, "
-                 f"{c.filter or 'no filter'}") for c in self.session.manifest.rig.cameras]
+        return [(c.id, (f"{c.pair}{c.side[0].upper()} {'filtered' if c.filter else 'clear'}"
+                        f"|pair {c.pair} {c.side}, {c.filter or 'no filter'}"))
+                for c in self.session.manifest.rig.cameras]
 
     # -- selection and display ---------------------------------------------------------------
     def select_camera(self, camera: str) -> None:
@@ -237,6 +240,14 @@ class CalibrationPanel(QWidget):
         if self.camera_list.current_camera() != camera:
             self.camera_list.select(camera, emit=False)
         self._show_camera()
+        if self.tabs.currentWidget() is self.corner_picker:
+            self._corners_follow_camera()
+
+    def _corners_follow_camera(self) -> None:
+        """Show the selected camera's chart frame in the corner view, if it has chart footage."""
+        charts = self.corner_picker.sources.get(self.camera)
+        if charts and self.corner_picker.current[0] != self.camera and "io" not in self._jobs:
+            self.corner_picker.choose(self.camera, charts[0])
 
     def pending(self, camera: str | None = None) -> set[str]:
         """Patches whose exclusion the supervisor changed and whose re-solve has not been stored."""
@@ -431,7 +442,7 @@ class CalibrationPanel(QWidget):
     def _report_step(self) -> None:
         from studio.gui.calibration import report
 
-        path, (cals, thresholds, filters, cameras), gen = self._report
+        path, (cals, thresholds, _filters, cameras), gen = self._report
         try:
             fraction, message = next(gen)
             self.progress.setValue(int(fraction * 900))
@@ -439,7 +450,7 @@ class CalibrationPanel(QWidget):
             return
         except StopIteration as stop:
             comparison, images = stop.value
-        except Exception as exc:   # a plot that cannot be drawn must not leave the panel stuck
+        except Exception as exc:  # noqa: BLE001 — a plot that cannot be drawn must not leave the panel stuck
             import traceback
 
             self._report_timer.stop()
@@ -511,7 +522,7 @@ class CalibrationPanel(QWidget):
             self.progress.setFormat(f"{bridge.job.name}: done in {bridge.job.elapsed:.2f} s")
             try:
                 on_done(value)
-            except Exception as exc:   # a slot must never take the GUI down; say what went wrong
+            except Exception as exc:  # noqa: BLE001 — a slot must never take the GUI down; say what went wrong
                 import traceback
 
                 self._fail(f"{bridge.job.name}: could not show the result ({exc})", traceback.format_exc())

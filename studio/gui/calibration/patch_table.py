@@ -24,6 +24,7 @@ COLUMNS = ("Use", "Chart", "Patch", "Held-out ΔE₀₀", "ΔE₀₀", "Flag", "
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 FILTERS = ("all patches", "used", "outliers", "excluded", "left out (saturated/dark)")
 TOGGLEABLE = ("ok", "outlier", "excluded")
+_ROOT = QModelIndex()
 
 
 def _rgb(v: np.ndarray, digits: int = 4) -> str:
@@ -46,13 +47,13 @@ class PatchModel(QAbstractTableModel):
         self.cal, self.outliers, self.pending = cal, outliers, pending
         self.endResetModel()
 
-    def rowCount(self, parent=QModelIndex()) -> int:  # noqa: N802 (Qt API)
+    def rowCount(self, parent=_ROOT) -> int:
         return 0 if parent.isValid() or self.cal is None else len(self.cal.patches)
 
-    def columnCount(self, parent=QModelIndex()) -> int:  # noqa: N802 (Qt API)
+    def columnCount(self, parent=_ROOT) -> int:
         return len(COLUMNS)
 
-    def headerData(self, section, orientation, role=Qt.ItemDataRole.DisplayRole):  # noqa: N802
+    def headerData(self, section, orientation, role=Qt.ItemDataRole.DisplayRole):
         if orientation == Qt.Orientation.Horizontal and role == Qt.ItemDataRole.DisplayRole:
             return COLUMNS[section]
         return None
@@ -114,7 +115,7 @@ class PatchModel(QAbstractTableModel):
             return base | Qt.ItemFlag.ItemIsUserCheckable
         return base
 
-    def setData(self, index, value, role=Qt.ItemDataRole.EditRole) -> bool:  # noqa: N802 (Qt API)
+    def setData(self, index, value, role=Qt.ItemDataRole.EditRole) -> bool:
         if role != Qt.ItemDataRole.CheckStateRole or COLUMNS[index.column()] != "Use":
             return False
         use = Qt.CheckState(value) == Qt.CheckState.Checked
@@ -137,7 +138,7 @@ class PatchFilter(QSortFilterProxyModel):
         self.kind, self.text = kind, text.lower()
         self.endFilterChange()
 
-    def filterAcceptsRow(self, row, parent) -> bool:  # noqa: N802 (Qt API)
+    def filterAcceptsRow(self, row, parent) -> bool:
         m: PatchModel = self.sourceModel()
         if m.cal is None:
             return False

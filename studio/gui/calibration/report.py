@@ -66,7 +66,7 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
     from studio.gui.calibration.tone_plot import TonePlot
 
     response, chart, tone, residual = ResponsePlot(), ChartView(), TonePlot(), ResidualPlot()
-    total = 3 + sum(4 + len(set(cal.patches.chart)) for cal in cals.values())
+    total = 3 + sum(3 + len(set(cal.patches.chart)) for cal in cals.values())
     done = 0
     try:
         comparison: dict[str, bytes] = {}
@@ -82,6 +82,8 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
             images = per_camera.setdefault(cam, {})
             response.set_data(cals, cam, filters)
             images["Spectral response ±1σ"] = png_bytes(response)
+            done += 1
+            yield done / total, f"report: {cam} response"
             outliers = set(outlier_indices(cal, thresholds))
             chart.set_calibration(cal, thresholds, outliers, set())
             for name in dict.fromkeys(cal.patches.chart):
@@ -91,10 +93,12 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
                 yield done / total, f"report: {cam} {name}"
             tone.set_calibration(cal, thresholds)
             images["Tone curve and its samples"] = png_bytes(tone)
+            done += 1
+            yield done / total, f"report: {cam} tone curve"
             residual.set_calibration(cal, thresholds)
             images["Residuals"] = png_bytes(residual)
-            done += 3
-            yield done / total, f"report: {cam}"
+            done += 1
+            yield done / total, f"report: {cam} residuals"
         return comparison, per_camera
     finally:
         for w in (response, chart, tone, residual):
@@ -120,8 +124,12 @@ def _img(caption: str, png: bytes) -> str:
 
 
 def _thresholds_table(t: Thresholds) -> str:
-    rows = "".join(f"<tr><td>{html.escape(CHECKS[k][0])}</td><td>≤ {format_value(k, getattr(t, k)[0])}</td>"
-                   f"<td>≤ {format_value(k, getattr(t, k)[1])}</td></tr>"
+    def limit(key: str, value: float) -> str:
+        _, unit, scale, _ = CHECKS[key]
+        return f"≤ {value * scale:.2f}{' ' + unit if unit else ''}"
+
+    rows = "".join(f"<tr><td>{html.escape(CHECKS[k][0])}</td><td>{limit(k, getattr(t, k)[0])}</td>"
+                   f"<td>{limit(k, getattr(t, k)[1])}</td></tr>"
                    for k in ("heldout_median_de", "heldout_p95_de", "tone_rms", "response_uncertainty"))
     from studio.gui.calibration.style import OUTLIER_SHARE
 
@@ -188,8 +196,8 @@ def build_report(session_name: str, session_path: str, sections: list[CameraSect
     """The report's HTML."""
     now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     calibrated = [s for s in sections if s.cal is not None]
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Radiometric calibration review — "
-             f"{html.escape(session_name)}</title><style>{CSS}</style></head><body>",
+    parts = [(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Radiometric calibration review — "
+              f"{html.escape(session_name)}</title><style>{CSS}</style></head><body>"),
              f"<h1>Radiometric calibration review — {html.escape(session_name)}</h1>",
              f"<p>Session <code>{html.escape(session_path)}</code>; {len(calibrated)} of {len(sections)} cameras "
              f"calibrated. Report generated {now} by six-primary studio {html.escape(__version__)}"

@@ -6,6 +6,8 @@ report's white page; ΔE is mapped green → amber → red so the chart layout r
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from PySide6.QtGui import QColor
 
@@ -39,7 +41,7 @@ def de_colour(value: float, pass_max: float, fail_at: float) -> QColor:
     stops = [(0.0, QColor("#2e9d57")), (pass_max, QColor("#d9c21e")), (fail_at, QColor("#d64541"))]
     if value >= fail_at:
         return QColor(stops[-1][1])
-    for (x0, c0), (x1, c1) in zip(stops, stops[1:]):
+    for (x0, c0), (x1, c1) in itertools.pairwise(stops):
         if value <= x1:
             t = 0.0 if x1 <= x0 else (value - x0) / (x1 - x0)
             return QColor.fromRgbF(*(a + (b - a) * t for a, b in zip(c0.getRgbF()[:3], c1.getRgbF()[:3])))

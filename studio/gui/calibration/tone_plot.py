@@ -45,7 +45,7 @@ class TonePlot(pg.GraphicsLayoutWidget):
         s_lin = np.asarray(cal.tone_samples.get("linear", []), float).reshape(-1, 3)
         res = (s_lin - tone.decode(s_code)) * 100
         for c in range(3):
-            kw = dict(pen=None, symbol="o", symbolSize=6, symbolBrush=CHANNEL_COLOURS[c], symbolPen=None)
+            kw = {"pen": None, "symbol": "o", "symbolSize": 6, "symbolBrush": CHANNEL_COLOURS[c], "symbolPen": None}
             self.curve_plot.plot(s_code[:, c], s_lin[:, c], **kw)
             self.residual_plot.plot(s_code[:, c], res[:, c], **kw)
         self.residual_plot.addItem(pg.InfiniteLine(0, angle=0, pen=pg.mkPen("#aaaaaa")))

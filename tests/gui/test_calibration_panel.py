@@ -267,12 +267,12 @@ def test_accept_and_reject_are_recorded_with_reviewer_and_note(panel, qtbot, ses
 
 def test_manual_corners_clicked_on_a_chart_frame_are_stored(panel, qtbot, session, tmp_path):
     _open(panel, qtbot, session)
-    panel.tabs.setCurrentWidget(panel.corner_picker)
     picker = panel.corner_picker
     assert picker.sources == {"cam1": ["colorchecker24"], BAD_CAMERA: ["colorchecker24"]}
-    with qtbot.waitSignal(panel.frame_loaded, timeout=20000):
-        picker.choose(BAD_CAMERA, "colorchecker24")
-    assert picker.frame.shape == (240, 320, 3)
+    panel.select_camera(BAD_CAMERA)          # the supervisor picks the camera, then the tab:
+    with qtbot.waitSignal(panel.frame_loaded, timeout=20000) as loaded:
+        panel.tabs.setCurrentWidget(picker)
+    assert loaded.args == [BAD_CAMERA, "colorchecker24"] and picker.frame.shape == (240, 320, 3)
     viewport = picker.graphics.viewport()
     for x, y in CHART_CORNERS:               # TL, TR, BR, BL, clicked on the frame
         qtbot.mouseClick(viewport, Qt.MouseButton.LeftButton, pos=picker.image_to_widget(x, y))

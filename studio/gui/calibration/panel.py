@@ -83,6 +83,7 @@ class CalibrationPanel(QWidget):
         self._resolving: str | None = None
         self._again: set[str] = set()           # cameras whose exclusions changed mid re-solve
         self._report = None                     # (path, snapshot, image generator) while rendering
+        self._frame_next: tuple[str, str] | None = None   # chart frame asked for while busy
         self._report_timer = QTimer(self)
         self._report_timer.timeout.connect(self._report_step)
         self._build()
@@ -391,6 +392,9 @@ class CalibrationPanel(QWidget):
         """Read a frame of ``camera``'s ``chart`` footage for the corner view (``frame_loaded``)."""
         if self.session is None:
             return
+        if "io" in self._jobs:   # e.g. another frame still being read: show the latest choice next
+            self._frame_next = (camera, chart)
+            return
         capture = next((c for c in self.session.manifest.calibration.charts
                         if c.chart == chart and camera in c.videos), None)
         if capture is None:
@@ -528,6 +532,10 @@ class CalibrationPanel(QWidget):
                 self._fail(f"{bridge.job.name}: could not show the result ({exc})", traceback.format_exc())
         if slot == "resolve" and "resolve" not in self._jobs:
             self._next_resolve()
+        if slot == "io" and "io" not in self._jobs and self._frame_next is not None:
+            camera, chart = self._frame_next
+            self._frame_next = None
+            self.load_chart_frame(camera, chart)
 
     def _update_buttons(self) -> None:
         have = self.camera in self.cals

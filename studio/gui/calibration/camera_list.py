@@ -44,6 +44,7 @@ class CameraList(QTableWidget):
         self.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         self.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.verticalHeader().setVisible(False)
+        self.verticalHeader().setMinimumSectionSize(24)
         self.setWordWrap(True)
         header = self.horizontalHeader()
         header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
@@ -94,10 +95,11 @@ class CameraList(QTableWidget):
             self.select(current, emit=False)
 
     def fit_rows(self) -> None:
-        """Height that shows every row without scrolling (a rig has eight cameras)."""
-        h = self.horizontalHeader().height() + sum(self.rowHeight(r) for r in range(self.rowCount()))
-        self.setFixedHeight(h + 2 * self.frameWidth() + 4 + (self.horizontalScrollBar().height()
-                                                          if self.horizontalScrollBar().isVisible() else 0))
+        """At least the height that shows every row without scrolling (a rig has eight cameras)."""
+        self.resizeRowsToContents()
+        h = self.horizontalHeader().height() + self.verticalHeader().length() + 2 * self.frameWidth() + 2
+        self.setMinimumHeight(h)
+        self.setMaximumHeight(h)
 
     def _badge_cell(self, row: int, col: int, text: str, badge: str, tip: str) -> None:
         item = QTableWidgetItem(text)

@@ -133,8 +133,14 @@ class ChartCanvas(QWidget):
         bold = QFont(self.font())
         bold.setBold(True)
         p.setFont(bold)
-        for (x0, y0), text in zip(origins, ("Captured │ reconstructed (fitted)", "Held-out ΔE₀₀ on the chart")):
-            p.drawText(QRectF(x0 - 40, y0 - TITLE_H, grid_w + 80, TITLE_H), Qt.AlignmentFlag.AlignCenter, text)
+        side_by_side = origins[0][1] == origins[1][1]
+        room = grid_w + (14.0 if side_by_side else 80.0)   # titles side by side must not overlap
+        for (x0, y0), (text, short) in zip(origins, (("Captured │ reconstructed (fitted)", "Captured │ fitted"),
+                                                     ("Held-out ΔE₀₀ on the chart", "Held-out ΔE₀₀"))):
+            if p.fontMetrics().horizontalAdvance(text) > room:
+                text = p.fontMetrics().elidedText(short, Qt.TextElideMode.ElideRight, int(room))
+            p.drawText(QRectF(x0 + grid_w / 2 - room / 2, y0 - TITLE_H, room, TITLE_H), Qt.AlignmentFlag.AlignCenter,
+                       text)
         small = QFont(self.font())
         small.setPointSizeF(max(6.0, min(9.0, self._cells[0][0].height() * 0.22)))
         p.setFont(small)
@@ -182,7 +188,7 @@ class ChartCanvas(QWidget):
         p.fillRect(bar, g)
         p.setPen(QColor("#cccccc"))
         p.drawText(QRectF(bar.right() + 8, y - 4, w - bar.width() - 8, 18), Qt.AlignmentFlag.AlignLeft,
-                   f"held-out ΔE₀₀ 0 … {t.outlier_de:g}  ·  red frame: outlier  ·  ✕ excluded")
+                   f"ΔE₀₀ 0…{t.outlier_de:g} · red frame: outlier · ✕ excluded")
 
     # -- interaction -------------------------------------------------------------------------
     def mousePressEvent(self, event) -> None:

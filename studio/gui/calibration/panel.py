@@ -131,8 +131,11 @@ class CalibrationPanel(QWidget):
         ll.addWidget(QLabel("<b>Cameras</b> (select one to review; badges against the thresholds below)"))
         ll.addWidget(self.camera_list)
         self.stats_view = StatsView()
-        ll.addWidget(self.stats_view, 1)
-        ll.addWidget(self.thresholds_editor)
+        # statistics and thresholds share a tab box: the left column must fit a 950 px window
+        self.side_tabs = QTabWidget()
+        self.side_tabs.addTab(self.stats_view, "Statistics")
+        self.side_tabs.addTab(self.thresholds_editor, "Thresholds")
+        ll.addWidget(self.side_tabs, 1)
         ll.addWidget(self.review_box)
         left.setMinimumWidth(560)
 

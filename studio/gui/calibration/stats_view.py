@@ -51,7 +51,7 @@ class StatsView(QWidget):
         self.info.setWordWrap(True)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
-        lay.addWidget(QLabel("<b>Statistics</b> (this fit beside the baselines)"))
+        lay.addWidget(QLabel("This fit beside the baselines the pipeline ran"))
         lay.addWidget(self.table, 1)
         lay.addWidget(self.info)
 

@@ -19,7 +19,7 @@ class ThresholdsEditor(QGroupBox):
     save_requested = Signal(object)
 
     def __init__(self, parent=None):
-        super().__init__("Thresholds (pass ≤ · warn ≤ · else fail)", parent)
+        super().__init__("Pass ≤ · warn ≤ · else fail (badges follow every edit)", parent)
         grid = QGridLayout(self)
         grid.addWidget(QLabel("check"), 0, 0)
         grid.addWidget(QLabel("pass ≤"), 0, 1)
@@ -40,6 +40,7 @@ class ThresholdsEditor(QGroupBox):
         self.save_button.setToolTip("Store these thresholds in the session (every reviewer sees them)")
         self.save_button.clicked.connect(lambda: self.save_requested.emit(self.thresholds()))
         grid.addWidget(self.save_button, row, 2)
+        grid.setRowStretch(row + 1, 1)
         self._updating = False
         self.set_thresholds(Thresholds())
 

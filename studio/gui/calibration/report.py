@@ -40,10 +40,13 @@ class CameraSection:
     images: dict[str, bytes] = field(default_factory=dict)   # caption → PNG
 
 
-def png_bytes(widget, size=PLOT_SIZE) -> bytes:
-    """Render a widget (shown or not) at ``size`` to PNG bytes."""
+def png_bytes(widget, size=PLOT_SIZE, part=None) -> bytes:
+    """Render a widget (shown or not) laid out at ``size`` to PNG bytes; ``part``: only that child
+    (the plot without its controls, which mean nothing on paper)."""
     widget.resize(*size)
-    pixmap = widget.grab()
+    if widget.layout() is not None:
+        widget.layout().activate()   # a hidden widget lays its children out only when asked
+    pixmap = (part or widget).grab()
     data = QByteArray()
     buf = QBuffer(data)
     buf.open(QIODevice.OpenModeFlag.WriteOnly)
@@ -73,7 +76,7 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
         response.set_data(cals, None, filters)
         for c, name in enumerate(CHANNELS):
             response.compare(c, "all cameras", normalise=True)
-            comparison[f"{name} channel of every camera (normalised)"] = png_bytes(response)
+            comparison[f"{name} channel of every camera (normalised)"] = png_bytes(response, part=response.plot)
             done += 1
             yield done / total, f"report: {name} channel of every camera"
         response.mode.setCurrentText("This camera")
@@ -81,14 +84,14 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
         for cam, cal in cals.items():
             images = per_camera.setdefault(cam, {})
             response.set_data(cals, cam, filters)
-            images["Spectral response ±1σ"] = png_bytes(response)
+            images["Spectral response ±1σ"] = png_bytes(response, part=response.plot)
             done += 1
             yield done / total, f"report: {cam} response"
             outliers = set(outlier_indices(cal, thresholds))
             chart.set_calibration(cal, thresholds, outliers, set())
             for name in dict.fromkeys(cal.patches.chart):
                 chart.show_chart(name)
-                images[f"{name}: captured vs reconstructed, held-out ΔE₀₀"] = png_bytes(chart)
+                images[f"{name}: captured vs reconstructed, held-out ΔE₀₀"] = png_bytes(chart, part=chart.canvas)
                 done += 1
                 yield done / total, f"report: {cam} {name}"
             tone.set_calibration(cal, thresholds)

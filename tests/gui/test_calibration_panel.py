@@ -361,6 +361,9 @@ def test_no_calibrations_damaged_files_and_failures_are_messages(qtbot, window, 
     assert "did not converge" in panel.message and window.errors and "Traceback" in window.errors[-1][2]
     assert store.load_calibration(session, BAD_CAMERA).excluded == []   # the stored file is unchanged
     assert panel.pending() == {"colorchecker24/orange"}                 # still asked for, shown as pending
+    panel.review("accepted", "Sam")                                     # no decision on an unsolved state
+    assert "not re-solved" in panel.message
+    assert store.load_calibration(session, BAD_CAMERA).review.status == "pending"
 
 
 def test_screenshot_of_the_review(panel, qtbot, session, tmp_path):

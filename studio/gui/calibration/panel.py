@@ -168,7 +168,8 @@ class CalibrationPanel(QWidget):
         lay.addWidget(self.banner)
         lay.addWidget(split, 1)
         for seq, fn in (("Ctrl+O", self._open_dialog), ("Ctrl+R", self.resolve), ("Ctrl+E", self._export_dialog),
-                        ("Escape", self.cancel)):
+                        ("Escape", self.cancel), ("Ctrl+Shift+A", lambda: self.review_box.decide("accepted")),
+                        ("Ctrl+Shift+J", lambda: self.review_box.decide("rejected"))):
             sc = QShortcut(QKeySequence(seq), self)
             sc.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
             sc.activated.connect(fn)
@@ -177,6 +178,9 @@ class CalibrationPanel(QWidget):
     # -- session -----------------------------------------------------------------------------
     def open_session(self, path: str | Path) -> None:
         """Read a session's calibrations in the engine (``session_loaded`` when shown)."""
+        if "resolve" in self._jobs:   # its result belongs to the session on screen
+            self._fail("wait for the re-solve to finish (or cancel it with Esc) before opening another session")
+            return
         self._set_message(f"Opening {path}…")
         self._submit("io", steps.load_session, Path(path), name=f"open {Path(path).name}",
                      on_done=self._session_ready)
@@ -372,8 +376,12 @@ class CalibrationPanel(QWidget):
         if cam not in self.cals:
             self._fail("select a calibrated camera to review")
             return
-        if cam == self._resolving or self.pending(cam):
+        if cam == self._resolving or cam in self._again:
             self._fail(f"{cam} is being re-solved; review the new fit once it is shown")
+            return
+        if self.pending(cam):
+            self._fail(f"{cam} has exclusions that were not re-solved ({', '.join(sorted(self.pending(cam)))}); "
+                       "re-solve it (Ctrl+R) before deciding")
             return
         if not reviewer:
             self._fail("enter the reviewer's name before accepting or rejecting")

@@ -36,18 +36,19 @@ class ReviewBox(QGroupBox):
         self.note = QLineEdit()
         self.note.setPlaceholderText("why (kept with the decision)")
         grid.addWidget(self.note, 2, 1, 1, 2)
+        # the shortcuts live on the panel (active only when it has focus), not on the buttons,
+        # whose shortcuts would act from any panel of the main window
         self.accept_button = QPushButton("Accept")
-        self.accept_button.setShortcut("Ctrl+Shift+A")
         self.accept_button.setToolTip("Accept this camera's calibration — Ctrl+Shift+A")
         self.reject_button = QPushButton("Reject")
-        self.reject_button.setShortcut("Ctrl+Shift+J")
-        self.reject_button.setToolTip("Reject it (the chromophore stage will refuse it) — Ctrl+Shift+J")
-        self.accept_button.clicked.connect(lambda: self._decide("accepted"))
-        self.reject_button.clicked.connect(lambda: self._decide("rejected"))
+        self.reject_button.setToolTip("Reject it (recorded in the session with your note) — Ctrl+Shift+J")
+        self.accept_button.clicked.connect(lambda: self.decide("accepted"))
+        self.reject_button.clicked.connect(lambda: self.decide("rejected"))
         grid.addWidget(self.accept_button, 3, 1)
         grid.addWidget(self.reject_button, 3, 2)
 
-    def _decide(self, status: str) -> None:
+    def decide(self, status: str) -> None:
+        """As if the Accept (``accepted``) or Reject (``rejected``) button were pressed."""
         self.decided.emit(status, self.reviewer.text().strip(), self.note.text().strip())
 
     def show_review(self, camera: str | None, review: Review | None) -> None:

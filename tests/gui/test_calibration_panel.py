@@ -382,3 +382,22 @@ def test_screenshot_of_the_review(panel, qtbot, session, tmp_path):
     panel.response_plot.compare(0, "clear cameras")
     qtbot.wait(50)
     _save_shot(panel, "calibration-compare.png", tmp_path)
+
+
+def test_chart_layout_and_corner_geometry():
+    from studio.gui.calibration.chart_view import chart_layout
+    from studio.gui.calibration.corners import homography, project_patch_centres
+    from studio.synth.charts import chart
+
+    cc = chart("colorchecker24")
+    rows, cols, pos = chart_layout(list(cc.patch_names[::-1]), "colorchecker24")
+    assert (rows, cols) == (4, 6) and pos == list(range(23, -1, -1))    # placed by name, not table order
+    rows, cols, pos = chart_layout(["a", "b", "c", "d", "e"], "a chart the studio does not know")
+    assert rows * cols >= 5 and pos == list(range(5))
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    h = homography(square, CHART_CORNERS)
+    p = np.column_stack([square, np.ones(4)]) @ h.T
+    np.testing.assert_allclose(p[:, :2] / p[:, 2:], CHART_CORNERS, atol=1e-6)
+    centres = project_patch_centres("colorchecker24", CHART_CORNERS)
+    assert centres.shape == (24, 2)
+    assert centres[0, 0] < centres[5, 0] and centres[0, 1] < centres[18, 1]   # row-major from the top-left

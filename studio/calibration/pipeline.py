@@ -33,14 +33,14 @@ import numpy as np
 from studio import __version__
 from studio.calibration import store
 from studio.calibration.errors import CalibrationInputError
-from studio.calibration.result import CameraCalibration, PatchTable, Review, Thresholds
+from studio.calibration.result import CameraCalibration, PatchTable, Review, Thresholds, relative_error
 from studio.core import library
 from studio.core.radiometric import estimate_response, reprojection_delta_e
 from studio.core.spectra import WAVELENGTHS
 from studio.session.session import Session
 
-__all__ = ["relative_error", "CalibrationOptions", "PatchData", "SessionCalibration", "calibrate_session",
-           "calibrate_camera", "measure_radiance", "measure_patches", "solve", "resolve",
+__all__ = ["CalibrationOptions", "PatchData", "SessionCalibration", "calibrate_session",
+           "calibrate_camera", "measure_radiance", "measure_patches", "solve", "resolve", "patch_data",
            "pair_model", "BASELINES"]
 
 #: Estimators run beside the chosen one on the same linearised values (thesis §4.3 baselines).
@@ -173,16 +173,6 @@ def _transmittance(filter_name: str | None) -> np.ndarray | None:
     return library.load_filter(filter_name)[1]
 
 
-#: The relative error's floor: values below it are compared in absolute terms (dark patches
-#: have a few code values of signal, where relative error means nothing).
-REL_FLOOR = 0.05
-
-
-def relative_error(observed: np.ndarray, predicted: np.ndarray) -> np.ndarray:
-    """(J, 3) |observed − predicted| / max(observed, REL_FLOOR) (linear values, white = 1)."""
-    return np.abs(observed - predicted) / np.maximum(observed, REL_FLOOR)
-
-
 def _response_uncertainty(curves: np.ndarray, uncertainty: np.ndarray) -> float:
     """Median over channels of the RMS 1σ over the bands where the channel sees (≥ 5 % of its
     peak), as a fraction of its peak — blocked bands of a filtered camera would dilute it."""
@@ -253,10 +243,6 @@ def solve(camera: str, data: PatchData, light: np.ndarray, *, filter_name: str |
     colourimetric = not filter_name
     stats = _stats(observed, predicted, heldout, de, de_h, used, observed[nu] - reflectance[:, None],
                    est.uncertainty, est.curves, colourimetric)
-    th = options.thresholds
-    rel = relative_error(observed, heldout).max(axis=1)
-    flag = ["outlier" if u and (r > th.outlier_rel or (colourimetric and d > th.outlier_de)) else f
-            for u, d, r, f in zip(used, de_h, rel, flag)]
     baselines = {}
     for name in BASELINES:   # the same linearised values, the plain estimators
         b = estimate_response(data.radiance[used], observed[used], method=name,
@@ -273,13 +259,14 @@ def solve(camera: str, data: PatchData, light: np.ndarray, *, filter_name: str |
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
     table = PatchTable(data.chart, data.name, data.code, observed, predicted, heldout, de, de_h, flag,
                        data.radiance, data.neutral)
+    table.flag = ["outlier" if o else f for o, f in zip(options.thresholds.outliers(table, colourimetric), table.flag)]
     samples = {"code": data.code[used].tolist(), "linear": joint.targets.tolist()}
     return CameraCalibration(camera, WAVELENGTHS, est.curves, est.uncertainty, est.alpha, est.method,
                              joint.tone.to_dict(), samples, table, data.detections, stats, baselines,
                              prov, Review(), list(excluded))
 
 
-def _data_of(cal: CameraCalibration) -> PatchData:
+def patch_data(cal: CameraCalibration) -> PatchData:
     """The measurement a stored calibration was fitted to (its flags before exclusion/outliers)."""
     p = cal.patches
     flag = ["ok" if f in ("excluded", "outlier") else f for f in p.flag]
@@ -298,7 +285,7 @@ def resolve(cal: CameraCalibration, excluded: list[str]) -> CameraCalibration:
                                  opts.get("method", "prior"), int(opts.get("folds", 10)),
                                  Thresholds.from_dict(opts.get("thresholds", {})))
     inputs = {k: v for k, v in prov.items() if k in ("inputs", "session")}
-    return solve(cal.camera, _data_of(cal), np.asarray(prov["light"]), filter_name=prov.get("filter"),
+    return solve(cal.camera, patch_data(cal), np.asarray(prov["light"]), filter_name=prov.get("filter"),
                  options=options, excluded=list(excluded), provenance={**inputs, "resolved_from": prov.get("created")})
 
 

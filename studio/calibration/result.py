@@ -29,11 +29,22 @@ from typing import Any
 import numpy as np
 
 __all__ = ["CameraCalibration", "PatchTable", "Review", "Thresholds", "badge", "SCHEMA",
-           "PATCH_FLAGS"]
+           "PATCH_FLAGS", "relative_error", "REL_FLOOR"]
 
 #: Format tag of the stored JSON; bump ``version`` on an incompatible change.
 SCHEMA = {"format": "six-primary-studio/radiometric-calibration", "version": 1}
 PATCH_FLAGS = ("ok", "saturated", "dark", "outside", "excluded", "outlier")
+
+
+#: The relative error's floor (linear value, white = 1): below it values are compared in absolute
+#: terms — dark patches have a few code values of signal, where relative error means nothing.
+REL_FLOOR = 0.05
+
+
+def relative_error(observed, predicted) -> np.ndarray:
+    """(J, 3) |observed − predicted| / max(observed, REL_FLOOR) (linear values, white = 1)."""
+    observed = np.asarray(observed, dtype=float)
+    return np.abs(observed - np.asarray(predicted, dtype=float)) / np.maximum(observed, REL_FLOOR)
 
 
 def _arr(x, shape_tail: tuple[int, ...] = (), dtype=float) -> np.ndarray:
@@ -234,6 +245,16 @@ class Thresholds:
         colourimetric = bool(stats.get("colourimetric", 1.0))
         return {k: badge(stats[k], *getattr(self, k)) for k in self.CHECKS
                 if k in stats and (colourimetric or k not in self.COLOURIMETRIC)}
+
+    def outliers(self, patches: "PatchTable", colourimetric: bool = True) -> np.ndarray:
+        """(J,) bool: used patches whose held-out fit is beyond the outlier limits — relative error
+        (worst channel) above ``outlier_rel``, or, on a colourimetric (clear) camera, held-out
+        ΔE2000 above ``outlier_de``. One rule for the pipeline's flags and the panel's live view."""
+        rel = np.nan_to_num(relative_error(patches.observed, patches.heldout).max(axis=1), nan=np.inf)
+        over = rel > self.outlier_rel
+        if colourimetric:
+            over |= np.nan_to_num(patches.heldout_delta_e, nan=np.inf) > self.outlier_de
+        return patches.used & over
 
     @staticmethod
     def overall(badges: dict[str, str]) -> str:

@@ -76,9 +76,10 @@ def load_calibration(session: Session | str | Path, camera: str) -> CameraCalibr
     if not path.exists():
         raise FileNotFoundError(f"camera {camera} has no radiometric calibration yet ({path}); "
                                 f"run: studio calibrate radiometric {s.root} --camera {camera}")
+    data = _read_json(path)          # raises CalibrationStoreError naming the file
     try:
-        cal = CameraCalibration.from_dict(_read_json(path))
-    except ValueError as e:
+        cal = CameraCalibration.from_dict(data)
+    except (ValueError, TypeError) as e:
         raise CalibrationStoreError(f"{path}: {e}") from None
     if cal.camera != camera:
         raise CalibrationStoreError(f"{path} holds camera {cal.camera!r}, expected {camera!r}")

@@ -101,8 +101,10 @@ def open_in_window(window, session: Path) -> None:
 
 
 def _calibrate(session: Path, quiet: bool) -> dict:
-    """Radiometric calibration of the demo session's cameras, once (reused while stored)."""
+    """Radiometric calibration of the demo session's cameras, once (reused while stored); a
+    session without chart footage (``--no-calibration`` shoots) is reported, not an error."""
     from studio.calibration import store
+    from studio.calibration.errors import CalibrationInputError
     from studio.calibration.pipeline import calibrate_session
     from studio.cli.calibrate import _table
     from studio.cli.progress import run_with_progress
@@ -113,7 +115,10 @@ def _calibrate(session: Path, quiet: bool) -> dict:
     except store.CalibrationStoreError:
         cals = {}
     if len(cals) < len(Session.open(session).manifest.rig.cameras):
-        run = run_with_progress(calibrate_session, session, desc="demo: radiometric calibration", quiet=quiet)
+        try:
+            run = run_with_progress(calibrate_session, session, desc="demo: radiometric calibration", quiet=quiet)
+        except CalibrationInputError as exc:
+            return {"cameras": [], "errors": {}, "table": f"skipped: {exc}"}
         rows, errors = run.summary_rows(), run.errors
     else:
         rows = [{"camera": c, "status": "calibrated", "patches": int(cal.patches.used.sum()),

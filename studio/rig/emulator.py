@@ -199,10 +199,14 @@ class Edge:
 
 
 def read_pinlog(path: str | Path) -> list[Edge]:
-    """Every logged level change, in order (``#`` lines are comments)."""
+    """Every logged level change, in order (``#`` lines are comments). The harness is still
+    writing while we read: a last line without its newline is not complete yet and is left for
+    the next read (found by a CI run under load that split a line)."""
     out = []
     with open(path) as fh:
         for line in fh:
+            if not line.endswith("\n"):
+                break
             if not line.strip() or line.startswith("#"):
                 continue
             cycle, port_bit, level = line.split()

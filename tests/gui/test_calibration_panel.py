@@ -4,8 +4,8 @@ checkbox, context action) and see the re-solve stored, accept/reject, click a ch
 corners, export the report; and the error cases (no calibrations, a damaged file, a failing
 re-solve) shown in the panel, never raised.
 
-Re-solves use :func:`tests.gui.calibration_data.stand_in_resolve`, a TEST STAND-IN for the
-pipeline's ``resolve`` (switch to ``studio.calibration.pipeline.resolve`` once it exists).
+The session is a virtual shoot calibrated by the real pipeline, one camera spoiled
+(:mod:`tests.gui.calibration_data`); re-solves use the pipeline's real ``resolve``.
 
 Set ``STUDIO_SCREENSHOTS=1`` to also write the README screenshots to docs/img/.
 """
@@ -24,8 +24,8 @@ import pytest
 from PySide6.QtCore import QObject, Qt, QTimer
 
 from studio.calibration import store
-from tests.gui.calibration_data import (BAD_CAMERA, CHART_CORNERS, CORRUPTED, make_calibrated_session,
-                                        stand_in_resolve)
+from studio.calibration.pipeline import resolve
+from tests.gui.calibration_data import BAD_CAMERA, CORRUPTED, chart_corners, make_calibrated_session
 
 pytestmark = pytest.mark.gui
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
@@ -68,7 +68,7 @@ def window(qtbot):
     w.engine.shutdown(cancel=True, timeout=10)
 
 
-def _panel(qtbot, window, solver=stand_in_resolve):
+def _panel(qtbot, window, solver=resolve):
     from studio.gui.calibration.panel import CalibrationPanel
 
     panel = CalibrationPanel(window, solver=solver)
@@ -128,15 +128,16 @@ def test_badges_views_and_outliers_of_a_calibrated_session(panel, qtbot, session
     assert set(CORRUPTED) <= outliers
     assert set(panel.response_plot.curves) == {"R", "G", "B"}
     assert panel.tone_plot.rms > 0.02
-    assert panel.residual_plot.counts["held-out"].sum() == 164
+    assert panel.residual_plot.counts["held-out"].sum() == panel.cals[BAD_CAMERA].patches.used.sum()
     assert len(panel.chart_view.canvas.rows_of) == 24             # colorchecker24 shown first
     panel.chart_view.show_chart("sg140")
     assert len(panel.chart_view.canvas.rows_of) == 140 and panel.chart_view.canvas.cols == 14
 
     table = panel.patch_table
-    assert table.proxy.rowCount() == 164
+    assert table.proxy.rowCount() == 164                          # every patch, used or not
     first = table.source_row(0)                                   # sorted worst held-out ΔE first
-    assert panel.cals[BAD_CAMERA].patches.key(first) in CORRUPTED
+    held = panel.cals[BAD_CAMERA].patches.heldout_delta_e
+    assert held[first] == np.nanmax(held)
     table.kind.setCurrentText("outliers")
     assert table.proxy.rowCount() == len(outliers)
     table.kind.setCurrentText("all patches")
@@ -159,6 +160,7 @@ def test_thresholds_edit_the_badges_at_once_and_are_saved(panel, qtbot, session)
     assert panel.thresholds.tone_rms == pytest.approx((0.06, 0.08))
     assert panel.camera_list.badge(BAD_CAMERA, "tone_rms") == "pass"
     editor.outlier.setValue(12.5)                                 # fewer outliers at once
+    editor.outlier_rel.setValue(60.0)
     assert len(panel.checks[BAD_CAMERA].outliers) < 4
     with qtbot.waitSignal(panel.thresholds_saved, timeout=10000):
         qtbot.mouseClick(editor.save_button, Qt.MouseButton.LeftButton)
@@ -210,10 +212,10 @@ def test_resolve_runs_off_the_gui_thread_and_coalesces_quick_clicks(qtbot, windo
 
     calls = []
 
-    def slow_solver(cal, excluded):          # the stand-in, made slow like a big real re-fit
+    def slow_solver(cal, excluded):          # the real re-solve, made slower like a big one
         calls.append((threading.current_thread().name, list(excluded)))
         time.sleep(1.5)
-        return stand_in_resolve(cal, excluded)
+        return resolve(cal, excluded)
 
     panel = _panel(qtbot, window, slow_solver)
     _open(panel, qtbot, session)
@@ -268,34 +270,38 @@ def test_accept_and_reject_are_recorded_with_reviewer_and_note(panel, qtbot, ses
 def test_manual_corners_clicked_on_a_chart_frame_are_stored(panel, qtbot, session, tmp_path):
     _open(panel, qtbot, session)
     picker = panel.corner_picker
-    assert picker.sources == {"cam1": ["colorchecker24"], BAD_CAMERA: ["colorchecker24"]}
-    panel.select_camera(BAD_CAMERA)          # the supervisor picks the camera, then the tab:
+    assert picker.sources == {f"cam{i}": ["colorchecker24", "sg140"] for i in range(1, 9)}
+    # a camera that sees the whole chart (the tiny preset's 4:3 frames crop it in some)
+    cam = next(f"cam{i}" for i in range(1, 9)
+               if np.all((chart_corners(session, f"cam{i}") > 1) & (chart_corners(session, f"cam{i}") < (319, 239))))
+    corners = chart_corners(session, cam)
+    panel.select_camera(cam)          # the supervisor picks the camera, then the tab:
     with qtbot.waitSignal(panel.frame_loaded, timeout=20000) as loaded:
         panel.tabs.setCurrentWidget(picker)
-    assert loaded.args == [BAD_CAMERA, "colorchecker24"] and picker.frame.shape == (240, 320, 3)
+    assert loaded.args == [cam, "colorchecker24"] and picker.frame.shape == (240, 320, 3)
     viewport = picker.graphics.viewport()
-    for x, y in CHART_CORNERS:               # TL, TR, BR, BL, clicked on the frame
+    for x, y in corners:                     # TL, TR, BR, BL, clicked on the frame
         qtbot.mouseClick(viewport, Qt.MouseButton.LeftButton, pos=picker.image_to_widget(x, y))
-    np.testing.assert_allclose(picker.corners(), CHART_CORNERS, atol=1.0)
+    np.testing.assert_allclose(picker.corners(), corners, atol=1.0)
     assert len(picker.centres.data) == 24 and "inside its patch" in picker.hint.text()
     panel.activateWindow()
     picker.graphics.setFocus()
     qtbot.waitUntil(lambda: panel.isActiveWindow(), timeout=5000)
     qtbot.keyClick(picker.graphics, Qt.Key.Key_Backspace)         # undo the last corner, place it again
     assert picker.corners() is None
-    qtbot.mouseClick(viewport, Qt.MouseButton.LeftButton, pos=picker.image_to_widget(*CHART_CORNERS[3]))
+    qtbot.mouseClick(viewport, Qt.MouseButton.LeftButton, pos=picker.image_to_widget(*corners[3]))
     _save_shot(panel, "calibration-corners.png", tmp_path)
     with qtbot.waitSignal(panel.corners_saved, timeout=10000):
         qtbot.mouseClick(picker.save_button, Qt.MouseButton.LeftButton)
-    stored = store.manual_corners(session)[BAD_CAMERA]["colorchecker24"]
-    np.testing.assert_allclose(stored, CHART_CORNERS, atol=1.0)
+    stored = store.manual_corners(session)[cam]["colorchecker24"]
+    np.testing.assert_allclose(stored, corners, atol=1.0)
 
     # the saved corners come back when the frame is shown again, and can be forgotten
     with qtbot.waitSignal(panel.frame_loaded, timeout=20000):
-        picker.choose("cam1", "colorchecker24")
+        picker.choose("cam8" if cam != "cam8" else "cam7", "colorchecker24")
     assert picker.corners() is None
     with qtbot.waitSignal(panel.frame_loaded, timeout=20000):
-        picker.choose(BAD_CAMERA, "colorchecker24")
+        picker.choose(cam, "colorchecker24")
     np.testing.assert_allclose(picker.corners(), stored)
     with qtbot.waitSignal(panel.corners_saved, timeout=10000):
         qtbot.mouseClick(picker.forget_button, Qt.MouseButton.LeftButton)
@@ -326,7 +332,7 @@ def test_report_has_every_camera_its_plots_and_the_thresholds(panel, qtbot, sess
     assert "Thresholds used" in text and "≤ 0.8" in text and "≤ 1.6" in text
     assert "FAIL" in text and "PASS" in text
     assert "colorchecker24/orange" in text                        # the exclusion is reported
-    assert "resolved_by" in text                                  # provenance
+    assert "resolved_from" in text                                # provenance
     assert not list(out.parent.glob("*.tmp*"))                    # written atomically, no leftovers
 
 
@@ -385,6 +391,7 @@ def test_screenshot_of_the_review(panel, qtbot, session, tmp_path):
 
 
 def test_chart_layout_and_corner_geometry():
+    CHART_CORNERS = np.array([[52.0, 38.0], [268.0, 50.0], [262.0, 204.0], [58.0, 196.0]])
     from studio.gui.calibration.chart_view import chart_layout
     from studio.gui.calibration.corners import homography, project_patch_centres
     from studio.synth.charts import chart

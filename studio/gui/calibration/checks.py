@@ -1,7 +1,7 @@
 """What the supervisor's badges say about one calibration (shared by the camera list and the report).
 
-The four stored checks come from :meth:`Thresholds.checks`; the panel adds the share of used
-patches whose held-out ΔE is beyond ``thresholds.outlier_de`` (recomputed here, so editing the
+The stored checks come from :meth:`Thresholds.checks` (ΔE only on clear cameras); the panel adds
+the share of used patches beyond the outlier limits (:meth:`Thresholds.outliers`, (recomputed here, so editing the
 outlier threshold shows at once, before any re-solve) and an overall badge, the worst of them.
 """
 
@@ -15,10 +15,12 @@ from studio.calibration.result import CameraCalibration, Thresholds, badge
 from studio.gui.calibration.style import OUTLIER_SHARE, worst
 
 #: check key → (title, unit shown, display scale, short column title for the camera list)
-CHECKS = {"heldout_median_de": ("Held-out ΔE₀₀ median", "", 1.0, "ΔE₀₀\nmedian"),
-          "heldout_p95_de": ("Held-out ΔE₀₀ p95", "", 1.0, "ΔE₀₀\np95"),
+CHECKS = {"heldout_median_de": ("Held-out ΔE₀₀ median (clear cameras)", "", 1.0, "ΔE₀₀\nmedian"),
+          "heldout_p95_de": ("Held-out ΔE₀₀ p95 (clear cameras)", "", 1.0, "ΔE₀₀\np95"),
+          "heldout_rel_median": ("Held-out relative error, median", "%", 100.0, "rel.\nmedian"),
+          "heldout_rel_p95": ("Held-out relative error, p95", "%", 100.0, "rel.\np95"),
           "tone_rms": ("Tone RMS", "%", 100.0, "tone\nRMS"),
-          "response_uncertainty": ("Response σ (median σ/peak)", "%", 100.0, "resp.\nσ"),
+          "response_uncertainty": ("Response σ (RMS σ/peak where it sees)", "%", 100.0, "resp.\nσ"),
           "outlier_share": ("Outliers", "%", 100.0, "outliers")}
 
 
@@ -39,9 +41,9 @@ class CameraChecks:
 
 
 def outlier_indices(cal: CameraCalibration, thresholds: Thresholds) -> list[int]:
-    p = cal.patches
-    over = np.nan_to_num(p.heldout_delta_e, nan=np.inf) > thresholds.outlier_de
-    return [int(i) for i in np.flatnonzero(p.used & over)]
+    """Used patches beyond the outlier limits (the pipeline's rule, :meth:`Thresholds.outliers`)."""
+    colourimetric = bool(cal.stats.get("colourimetric", 1.0))
+    return [int(i) for i in np.flatnonzero(thresholds.outliers(cal.patches, colourimetric))]
 
 
 def camera_checks(cal: CameraCalibration, thresholds: Thresholds) -> CameraChecks:

@@ -15,16 +15,25 @@ from PySide6.QtGui import QAction, QBrush, QColor, QKeySequence
 from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QHBoxLayout, QHeaderView, QLabel,
                                QLineEdit, QMenu, QTableView, QVBoxLayout, QWidget)
 
-from studio.calibration.result import CameraCalibration
+from studio.calibration.result import CameraCalibration, relative_error
 from studio.gui.calibration.style import FLAG_COLOURS
 
 # the columns a supervisor sorts by come first; the RGB detail follows
-COLUMNS = ("Use", "Chart", "Patch", "Held-out ΔE₀₀", "ΔE₀₀", "Flag", "Code RGB", "Observed RGB",
-           "Predicted RGB", "Residual RGB")
+COLUMNS = ("Use", "Chart", "Patch", "Held-out ΔE₀₀", "ΔE₀₀", "Held-out rel. err", "Flag", "Code RGB",
+           "Observed RGB", "Predicted RGB", "Residual RGB")
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 FILTERS = ("all patches", "used", "outliers", "excluded", "left out (saturated/dark)")
 TOGGLEABLE = ("ok", "outlier", "excluded")
 _ROOT = QModelIndex()
+
+
+def _num(x: float) -> float:
+    """Sort key of a number: patches left out (NaN) sort below every measured one."""
+    return float(x) if np.isfinite(x) else -np.inf
+
+
+def _fmt(x: float, spec: str = ".2f") -> str:
+    return format(x, spec) if np.isfinite(x) else "—"
 
 
 def _rgb(v: np.ndarray, digits: int = 4) -> str:
@@ -64,6 +73,13 @@ class PatchModel(QAbstractTableModel):
         use = bool(p.used[row])
         return (not use) if p.key(row) in self.pending else use
 
+    def rel(self, row: int) -> float:
+        """Held-out relative error of a used patch, worst channel (NaN when left out)."""
+        p = self.cal.patches
+        if not p.used[row]:
+            return float("nan")
+        return float(relative_error(p.observed[row], p.heldout[row]).max())
+
     def flag_text(self, row: int) -> str:
         p = self.cal.patches
         flag = p.flag[row]
@@ -82,15 +98,17 @@ class PatchModel(QAbstractTableModel):
         if role == Qt.ItemDataRole.DisplayRole:
             return {"Use": "", "Chart": p.chart[r], "Patch": p.name[r], "Code RGB": _rgb(p.code[r], 3),
                     "Observed RGB": _rgb(p.observed[r]), "Predicted RGB": _rgb(p.predicted[r]),
-                    "Residual RGB": _rgb(p.residual[r]), "ΔE₀₀": f"{p.delta_e[r]:.2f}",
-                    "Held-out ΔE₀₀": f"{p.heldout_delta_e[r]:.2f}", "Flag": self.flag_text(r)}[col]
+                    "Residual RGB": _rgb(p.residual[r]), "ΔE₀₀": _fmt(p.delta_e[r]),
+                    "Held-out ΔE₀₀": _fmt(p.heldout_delta_e[r]), "Held-out rel. err": _fmt(self.rel(r), ".1%"),
+                    "Flag": self.flag_text(r)}[col]
         if role == SORT_ROLE:
             values = {"Use": float(self.used(r)), "Chart": p.chart[r], "Patch": p.name[r],
                       "Code RGB": float(np.linalg.norm(p.code[r])),
                       "Observed RGB": float(np.linalg.norm(p.observed[r])),
                       "Predicted RGB": float(np.linalg.norm(p.predicted[r])),
-                      "Residual RGB": float(np.linalg.norm(p.residual[r])), "ΔE₀₀": float(p.delta_e[r]),
-                      "Held-out ΔE₀₀": float(p.heldout_delta_e[r]), "Flag": self.flag_text(r)}
+                      "Residual RGB": float(np.linalg.norm(p.residual[r])), "ΔE₀₀": _num(p.delta_e[r]),
+                      "Held-out ΔE₀₀": _num(p.heldout_delta_e[r]), "Held-out rel. err": _num(self.rel(r)),
+                      "Flag": self.flag_text(r)}
             return values[col]
         if role == Qt.ItemDataRole.ForegroundRole:
             if not self.used(r):

@@ -69,7 +69,10 @@ class StatsView(QWidget):
         for r, key in enumerate(keys):
             for c, source in enumerate([cal.stats, *[cal.baselines[m] for m in methods]]):
                 self.table.setItem(r, c, QTableWidgetItem(format_value(key, source[key]) if key in source else "—"))
-        prov = json.dumps(cal.provenance, ensure_ascii=False)
+        # the panel shows the short facts; long arrays (the light's spectrum, the fit's history)
+        # are in the report and the file
+        short = {k: v for k, v in cal.provenance.items() if k not in ("light", "tone_fit", "estimate")}
+        prov = json.dumps(short, ensure_ascii=False)
         self.info.setText(f"<b>Detections</b>: {detections_text(cal)}<br><b>Excluded by supervisor</b>: "
                           f"{', '.join(cal.excluded) or 'none'}<br><b>Provenance</b>: "
                           f"<span style='font-size:8pt'>{prov[:600]}{'…' if len(prov) > 600 else ''}</span>")

@@ -9,7 +9,8 @@ from studio.calibration.result import Thresholds
 from studio.gui.calibration.checks import CHECKS
 
 #: editable pass/warn pairs (key of Thresholds) with their step in display units
-PAIRS = ("heldout_median_de", "heldout_p95_de", "tone_rms", "response_uncertainty")
+PAIRS = ("heldout_median_de", "heldout_p95_de", "heldout_rel_median", "heldout_rel_p95", "tone_rms",
+         "response_uncertainty")
 
 
 class ThresholdsEditor(QGroupBox):
@@ -33,9 +34,12 @@ class ThresholdsEditor(QGroupBox):
                 grid.addWidget(spin, row, col)
             self.spins[key] = pair
         row = len(PAIRS) + 1
-        grid.addWidget(QLabel("Outlier: held-out ΔE₀₀ >"), row, 0)
+        grid.addWidget(QLabel("Outlier: held-out ΔE₀₀ > · or relative error > (%)"), row, 0)
         self.outlier = self._spin()
+        self.outlier_rel = self._spin()
         grid.addWidget(self.outlier, row, 1)
+        grid.addWidget(self.outlier_rel, row, 2)
+        row += 1
         self.save_button = QPushButton("Save thresholds")
         self.save_button.setToolTip("Store these thresholds in the session (every reviewer sees them)")
         self.save_button.clicked.connect(lambda: self.save_requested.emit(self.thresholds()))
@@ -59,13 +63,14 @@ class ThresholdsEditor(QGroupBox):
             lo.setValue(getattr(t, key)[0] * scale)
             hi.setValue(getattr(t, key)[1] * scale)
         self.outlier.setValue(t.outlier_de)
+        self.outlier_rel.setValue(100.0 * t.outlier_rel)
         self._updating = False
 
     def thresholds(self) -> Thresholds:
         """The thresholds as edited (stored units)."""
         pairs = {key: (lo.value() / CHECKS[key][2], hi.value() / CHECKS[key][2])
                  for key, (lo, hi) in self.spins.items()}
-        return Thresholds(**pairs, outlier_de=self.outlier.value())
+        return Thresholds(**pairs, outlier_de=self.outlier.value(), outlier_rel=self.outlier_rel.value() / 100.0)
 
     def set_value(self, key: str, pass_max: float, warn_max: float) -> None:
         """Set one pair in display units (as typed), e.g. ``("tone_rms", 1.0, 2.0)`` for %."""

@@ -1,5 +1,7 @@
-"""The fitted tone curve (code value → linear value) with the samples it was fitted to, and the
-samples' residuals in % of full scale (the tone-curve RMS badge is their RMS)."""
+"""The fitted tone curves (code value → linear value, one per channel, white = 1) with the samples
+they were fitted to (every used patch: its code against radiance · response), and the samples'
+residuals in % of white. The tone-RMS badge is the neutral patches' error against their known
+reflectance (:func:`studio.calibration.pipeline.solve`)."""
 
 from __future__ import annotations
 
@@ -40,7 +42,10 @@ class TonePlot(pg.GraphicsLayoutWidget):
         nominal = tone_curve("bt709")
         self.curve_plot.plot(code, nominal.decode(code), name="BT.709 (nominal)",
                              pen=pg.mkPen("#888888", width=1, style=pg.QtCore.Qt.PenStyle.DashLine))
-        self.curve_plot.plot(code, tone.decode(code), name=f"fitted: {tone.name}", pen=pg.mkPen("#f0f0f0", width=2))
+        fitted = tone.decode(np.repeat(code[:, None], 3, axis=1))   # one curve per channel
+        for c, ch in enumerate(tone.channels):
+            self.curve_plot.plot(code, fitted[:, c], name=f"fitted {'RGB'[c]}: {ch.model}",
+                                 pen=pg.mkPen(CHANNEL_COLOURS[c], width=2))
         s_code = np.asarray(cal.tone_samples.get("code", []), float).reshape(-1, 3)
         s_lin = np.asarray(cal.tone_samples.get("linear", []), float).reshape(-1, 3)
         res = (s_lin - tone.decode(s_code)) * 100

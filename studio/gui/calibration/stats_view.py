@@ -13,7 +13,10 @@ from studio.calibration.result import CameraCalibration
 
 LABELS = {"heldout_median_de": "held-out ΔE₀₀ median", "heldout_p95_de": "held-out ΔE₀₀ p95",
           "median_de": "fitted ΔE₀₀ median", "tone_rms": "tone-curve RMS", "rms": "RMS (linear value)",
-          "response_uncertainty": "response σ / peak (median)", "patches_used": "patches used"}
+          "response_uncertainty": "response σ / peak (where it sees)", "patches_used": "patches used",
+          "heldout_max_de": "held-out ΔE₀₀ max", "heldout_rel_median": "held-out relative error, median",
+          "heldout_rel_p95": "held-out relative error, p95", "heldout_rms": "held-out RMS (linear value)",
+          "colourimetric": "colourimetric (ΔE judged)"}
 
 
 def label(key: str) -> str:
@@ -24,8 +27,10 @@ def label(key: str) -> str:
 def format_value(key: str, value) -> str:
     if not isinstance(value, (int, float)):
         return str(value)
-    if key in ("tone_rms", "response_uncertainty"):
+    if key in ("tone_rms", "response_uncertainty", "heldout_rel_median", "heldout_rel_p95"):
         return f"{value * 100:.2f} %"
+    if key == "colourimetric":
+        return "yes" if value else "no (filtered)"
     if float(value).is_integer() and abs(value) >= 1:
         return f"{int(value)}"
     return f"{value:.3g}" if abs(value) < 1e-2 else f"{value:.3f}"

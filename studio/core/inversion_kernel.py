@@ -48,6 +48,10 @@ N_OUT = 9
 # estimate by less than its noise. Noise-free validation passes a small ``noise``.
 STEP_OF_SIGMA = 0.02
 
+# Temporal mode: most lookup cells the search may jump at once (see invert_temporal). 16 of the
+# 191 hemoglobin cells ≈ a +50 % blood change at typical skin; larger changes take a few jumps.
+MAX_JUMP = 16
+
 # fastmath without "nnan"/"ninf": the kernels test for NaN/inf (masking, missing references), and
 # LLVM would fold those tests away under the full fastmath contract.
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -414,9 +418,10 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
 
     For fixed u the bilinear LUT is, on each v-cell, a line P + Q·v. With z = w_d·v the model
     w_d·(P + Q·v) + w_s·1 is *linear* in (w_d, z, w_s): a 3×3 least-squares solve gives the exact
-    optimum on that cell; if its v falls outside the cell, the neighbouring cell is tried, walking
-    from ref_v's cell (a few cells for typical changes). No iteration tolerance: the bilinear
-    model's optimum nearest the reference.
+    optimum on that cell; if its v falls outside the cell, the search moves towards it from ref_v's
+    cell — jumping (≤ MAX_JUMP cells) while the cells agree on the direction, then bisecting the
+    bracket once one points back. No iteration tolerance: the bilinear model's optimum
+    between the reference and where the lines point.
     σ(v) by the delta method on v = z/w_d from σ²·(GᵀG)⁻¹. ref_u/ref_v: LUT coordinates in [0, 1]
     (NaN where absent; a missing ref_v starts from the previous texel's v).
     Same outputs as :func:`invert_texels` (σ(melanin) is NaN: melanin is not solved).
@@ -462,7 +467,10 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
             s_i = 0.0
             for c in range(6):
                 s_i += pix[c]
-            last_dir = 0
+            last_dir = 0          # the direction the search moved in before any bracket
+            from_j = j
+            bracket_a = -1        # cells bracketing the optimum: a points towards b, b towards a
+            bracket_b = -1
             v = v0
             wd = 0.0
             ws = 0.0
@@ -503,18 +511,34 @@ def invert_temporal(pixels, lut, ref_u, ref_v, saturation, noise, mel_max, hb_ma
                 lo = j / nh1
                 hi = (j + 1) / nh1
                 v = z / wd if wd > 0.0 else -1.0
-                # the line's optimum lies beyond the cell: walk one cell that way. Walking (not
-                # jumping to where the line points) finds the optimum *nearest the reference*:
-                # with noise the cost along v can have several minima, and blood changes are
-                # continuous from the reference frame.
-                if v < lo and j > 0 and last_dir <= 0:
-                    j -= 1
-                    last_dir = -1
-                    continue
-                if v > hi and j < nh1 - 1 and last_dir >= 0:
-                    j += 1
-                    last_dir = 1
-                    continue
+                # The line's optimum lies beyond the cell: move that way. While every cell points
+                # the same way the search jumps to the cell the line points at (at most MAX_JUMP
+                # cells: large blood changes would otherwise cost one cell solve per cell
+                # crossed); once a cell points back, the optimum is bracketed between it and the
+                # cell jumped from, and the bracket is bisected (cells pointing away from each
+                # other enclose a minimum). So the optimum found lies between the reference and
+                # where the lines point — with noise the cost along v can have several minima,
+                # and blood changes are continuous from the reference frame.
+                d = -1 if v < lo else (1 if v > hi else 0)
+                if d != 0 and ((d < 0 and j > 0) or (d > 0 and j < nh1 - 1)):
+                    if bracket_a < 0 and (last_dir == 0 or d == last_dir):
+                        target = min(int(min(max(v, 0.0), 1.0) * nh1), nh1 - 1)
+                        from_j = j
+                        j = min(max(j + d * min(max(abs(target - j), 1), MAX_JUMP), 0), nh1 - 1)
+                        last_dir = d
+                        continue
+                    if bracket_a < 0:     # this cell points back at the one jumped from
+                        bracket_a = from_j
+                        bracket_b = j
+                    elif d == last_dir:   # points the way the bracket's first cell does
+                        bracket_a = j
+                    else:
+                        bracket_b = j
+                    if abs(bracket_b - bracket_a) > 1:
+                        j = (bracket_a + bracket_b) // 2
+                        continue
+                    # neighbouring cells pointing at each other: the optimum is their shared
+                    # edge (clamped below)
                 if v < lo or v > hi:
                     # optimum on the cell's edge (range end, or turned back): clamp and re-solve
                     # the weights there

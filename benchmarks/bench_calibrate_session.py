@@ -30,6 +30,7 @@ from _common import save  # noqa: E402
 from studio.calibration import store  # noqa: E402
 from studio.calibration.pipeline import calibrate_session  # noqa: E402
 from studio.core.radiometric import relative_full_scale_rmse  # noqa: E402
+from studio.session import Session  # noqa: E402
 from studio.synth.presets import PRESETS  # noqa: E402
 from studio.synth.synthesize import synthesize  # noqa: E402
 from studio.synth.truth import GroundTruth  # noqa: E402
@@ -48,6 +49,10 @@ def main() -> None:
             t0 = time.perf_counter()
             synthesize(None, out, replace(PRESETS[a.preset], frames=1), expressions=["neutral"], seed=a.seed)
             print(f"virtual shoot ({a.preset}) in {time.perf_counter() - t0:.1f} s")
+        # start from no calibration (a kept shoot holds the previous run's, recorded as artifacts)
+        kept = Session.open(out / "session", check_files=False)
+        kept.manifest.artifacts = [x for x in kept.manifest.artifacts if x.kind != "radiometric-calibration"]
+        kept.save()
         shutil.rmtree(out / "session" / store.FOLDER, ignore_errors=True)
         runs = []
         for _ in range(2):        # the second run has warm caches (decoders, colour-science tables)

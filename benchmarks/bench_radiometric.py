@@ -66,6 +66,21 @@ def observe(camera, radiance, light, rng):
     return rho, lin, codes
 
 
+def virtual_cameras(seeds: list[int]):
+    """Yield (rig, camera, light, filter transmittance or None, radiance, neutral, codes of the
+    observation: (rho, lin, codes)) for every camera of the virtual rigs of ``seeds``; each rig's
+    noise stream is seeded by its seed, so every benchmark sees the same observations."""
+    for seed in seeds:
+        rig = make_rig_layout(320, 240, seed=seed)
+        light = library.illuminant(rig.illuminant)
+        _, trans = library.load_filter(rig.filter_name)
+        radiance, neutral = chart_radiance(light)
+        rng = np.random.default_rng([seed, 5])
+        for cam in rig.cameras:
+            yield (rig, cam, light, trans if cam.filter_name else None, radiance, neutral,
+                   observe(cam, radiance, light, rng))
+
+
 def _stats(values) -> dict:
     v = np.asarray(values, dtype=float).ravel()
     return {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
@@ -80,35 +95,27 @@ def rig_benchmark(seeds: list[int]) -> dict:
                "noraw": {"rmse": [], "de": de_lists(), "de_truth": de_lists(), "tone": [], "tone_rms": []}}
            for m in METHODS}
     floor = {"clear": [], "filtered": []}
-    for seed in seeds:
-        rig = make_rig_layout(320, 240, seed=seed)
-        light = library.illuminant(rig.illuminant)
-        _, trans = library.load_filter(rig.filter_name)
-        radiance, neutral = chart_radiance(light)
-        rng = np.random.default_rng([seed, 5])
-        for cam in rig.cameras:
-            kind = "filtered" if cam.filter_name else "clear"
-            t = trans if cam.filter_name else None
-            rho, lin, codes = observe(cam, radiance, light, rng)
-            floor[kind].append(reprojection_delta_e(lin / cam.gains, rho, radiance, light))
-            # each channel judged over the codes the chart gave it (outside them it is extrapolated)
-            v = np.linspace(codes.min(axis=0), codes.max(axis=0), 400)            # (400, 3)
-            true_decode = cam.tone.decode(v) / cam.gains[None, :]
-            for m in METHODS:
-                raw = estimate_response(radiance, lin, method=m, transmittance=t)
-                out[m]["raw"]["rmse"].append(relative_full_scale_rmse(raw.curves, cam.response, light))
-                out[m]["raw"]["de"][kind].append(reprojection_delta_e(lin, raw.heldout, radiance, light))
-                out[m]["raw"]["de_truth"][kind].append(reprojection_delta_e(cam.gains * rho, raw.heldout,
-                                                                            radiance, light))
-                res = calibrate_camera_response(radiance, codes, neutral, light, transmittance=t, method=m)
-                out[m]["noraw"]["rmse"].append(relative_full_scale_rmse(res.response.curves, cam.response, light))
-                out[m]["noraw"]["de"][kind].append(reprojection_delta_e(res.linear, res.response.heldout,
+    for rig, cam, light, t, radiance, neutral, (rho, lin, codes) in virtual_cameras(seeds):
+        kind = "filtered" if cam.filter_name else "clear"
+        floor[kind].append(reprojection_delta_e(lin / cam.gains, rho, radiance, light))
+        # each channel judged over the codes the chart gave it (outside them it is extrapolated)
+        v = np.linspace(codes.min(axis=0), codes.max(axis=0), 400)            # (400, 3)
+        true_decode = cam.tone.decode(v) / cam.gains[None, :]
+        for m in METHODS:
+            raw = estimate_response(radiance, lin, method=m, transmittance=t)
+            out[m]["raw"]["rmse"].append(relative_full_scale_rmse(raw.curves, cam.response, light))
+            out[m]["raw"]["de"][kind].append(reprojection_delta_e(lin, raw.heldout, radiance, light))
+            out[m]["raw"]["de_truth"][kind].append(reprojection_delta_e(cam.gains * rho, raw.heldout,
                                                                         radiance, light))
-                out[m]["noraw"]["de_truth"][kind].append(reprojection_delta_e(rho, res.response.heldout,
-                                                                              radiance, light))
-                err = np.abs(res.tone.decode(v) - true_decode)
-                out[m]["noraw"]["tone"].append(err.max(axis=0))
-                out[m]["noraw"]["tone_rms"].append(np.sqrt(np.mean(err ** 2, axis=0)))
+            res = calibrate_camera_response(radiance, codes, neutral, light, transmittance=t, method=m)
+            out[m]["noraw"]["rmse"].append(relative_full_scale_rmse(res.response.curves, cam.response, light))
+            out[m]["noraw"]["de"][kind].append(reprojection_delta_e(res.linear, res.response.heldout,
+                                                                    radiance, light))
+            out[m]["noraw"]["de_truth"][kind].append(reprojection_delta_e(rho, res.response.heldout,
+                                                                          radiance, light))
+            err = np.abs(res.tone.decode(v) - true_decode)
+            out[m]["noraw"]["tone"].append(err.max(axis=0))
+            out[m]["noraw"]["tone_rms"].append(np.sqrt(np.mean(err ** 2, axis=0)))
     summary = {"cameras": 8 * len(seeds), "seeds": seeds,
                "noise_floor_delta_e": {k: _stats(v) for k, v in floor.items()}}
     for m in METHODS:
@@ -131,20 +138,12 @@ def rig_without_base_camera(seeds: list[int]) -> dict:
     perturbed copy of) left out of the prior: the honest case for a camera model the prior has
     never seen."""
     raw, noraw = [], []
-    for seed in seeds:
-        rig = make_rig_layout(320, 240, seed=seed)
-        light = library.illuminant(rig.illuminant)
-        _, trans = library.load_filter(rig.filter_name)
-        radiance, neutral = chart_radiance(light)
-        rng = np.random.default_rng([seed, 5])
+    for rig, cam, light, t, radiance, neutral, (_, lin, codes) in virtual_cameras(seeds):
         ex = (rig.base_camera,)
-        for cam in rig.cameras:
-            t = trans if cam.filter_name else None
-            _, lin, codes = observe(cam, radiance, light, rng)
-            est = estimate_response(radiance, lin, transmittance=t, prior_exclude=ex, heldout=False)
-            raw.append(relative_full_scale_rmse(est.curves, cam.response, light))
-            res = calibrate_camera_response(radiance, codes, neutral, light, transmittance=t, prior_exclude=ex)
-            noraw.append(relative_full_scale_rmse(res.response.curves, cam.response, light))
+        est = estimate_response(radiance, lin, transmittance=t, prior_exclude=ex, heldout=False)
+        raw.append(relative_full_scale_rmse(est.curves, cam.response, light))
+        res = calibrate_camera_response(radiance, codes, neutral, light, transmittance=t, prior_exclude=ex)
+        noraw.append(relative_full_scale_rmse(res.response.curves, cam.response, light))
     return {"excluded": rig.base_camera,
             "raw": _stats(np.mean(raw, axis=1)) | {"mean_over_channels_and_cameras": float(np.mean(raw))},
             "noraw": _stats(np.mean(noraw, axis=1)) | {"mean_over_channels_and_cameras": float(np.mean(noraw))}}

@@ -24,6 +24,8 @@ stored codes and radiance (no re-measurement: the review panel's "exclude and re
 from __future__ import annotations
 
 import datetime as _dt
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -43,6 +45,9 @@ __all__ = ["CalibrationOptions", "PatchData", "SessionCalibration", "calibrate_s
            "calibrate_camera", "measure_radiance", "measure_patches", "solve", "resolve", "patch_data",
            "pair_model", "BASELINES"]
 
+#: Cameras measured and fitted at once: decoding (PyAV), detection (OpenCV) and the fits
+#: (NumPy/SciPy) release the GIL for most of their time, so threads use the cores.
+WORKERS = 2
 #: Estimators run beside the chosen one on the same linearised values (thesis §4.3 baselines).
 BASELINES = ("pinv", "tikhonov")
 
@@ -117,10 +122,11 @@ def measure_radiance(ctx, session: Session, charts: tuple[str, ...]):
     from studio.calibration.multispectral import measure_multispectral
     from studio.synth.charts import chart as get_chart
 
+    _import_before_threads()
     out = {}
-    for i, name in enumerate(charts):
-        sub = ctx.subrange(i / len(charts), (i + 1) / len(charts)) if ctx is not None else None
-        r = measure_multispectral(session, name, ctx=sub)
+    with ThreadPoolExecutor(max_workers=max(1, min(WORKERS, len(charts)))) as pool:   # charts at once
+        measured = list(pool.map(lambda name: measure_multispectral(session, name, ctx=_CancelOnly(ctx)), charts))
+    for name, r in zip(charts, measured):
         refl = get_chart(name).spectra[r.light_patches]
         level = float(np.median(np.mean(r.radiance[r.light_patches] / (refl * r.light[None, :]), axis=1)))
         out[name] = replace(r, radiance=r.radiance / level, std=r.std / level)
@@ -318,9 +324,8 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
 
     A camera that fails is reported in ``errors`` (its stored calibration, if any, is kept);
     the others go on. Input errors common to all cameras (no multispectral capture) raise.
+    Cameras are measured and fitted :data:`WORKERS` at a time.
     """
-    import time
-
     t0 = time.perf_counter()
     session = session if isinstance(session, Session) else Session.open(session)
     options = options or CalibrationOptions()
@@ -335,21 +340,61 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
     unknown = [c for c in cameras if c not in ids]
     if unknown:
         raise CalibrationInputError(f"unknown cameras {unknown}; the rig has {', '.join(ids)}")
+    _import_before_threads()
     if ctx is not None:
         ctx.progress(0.0, "multispectral capture")
     radiance, light = measure_radiance(ctx.subrange(0.0, 0.1) if ctx is not None else None, session, charts)
     done, errors = {}, {}
-    for i, cam in enumerate(cameras):
-        sub = ctx.subrange(0.1 + 0.9 * i / len(cameras), 0.1 + 0.9 * (i + 1) / len(cameras)) if ctx is not None else None
-        try:
-            cal, _ = calibrate_camera(sub, session, cam, radiance, light, options)
-        except CalibrationInputError as exc:
-            errors[cam] = str(exc)
-            continue
-        if save:
-            store.save_calibration(session, cal)
-        done[cam] = cal
-    return SessionCalibration(done, errors, light, time.perf_counter() - t0)
+    quiet = _CancelOnly(ctx)
+    # saving stays on this thread: it rewrites the manifest, which two threads must not do at once
+    with ThreadPoolExecutor(max_workers=max(1, min(WORKERS, len(cameras)))) as pool:
+        futures = {pool.submit(calibrate_camera, quiet, session, cam, radiance, light, options): cam
+                   for cam in cameras}
+        for k, future in enumerate(as_completed(futures)):
+            cam = futures[future]
+            try:
+                cal, _ = future.result()
+            except CalibrationInputError as exc:
+                errors[cam] = str(exc)
+            else:
+                if save:
+                    store.save_calibration(session, cal)
+                done[cam] = cal
+            if ctx is not None:
+                ctx.progress(0.1 + 0.9 * (k + 1) / len(cameras), f"{cam}: {'failed' if cam in errors else 'calibrated'}")
+    order = {c: i for i, c in enumerate(cameras)}
+    return SessionCalibration(dict(sorted(done.items(), key=lambda kv: order[kv[0]])),
+                              dict(sorted(errors.items(), key=lambda kv: order[kv[0]])), light,
+                              time.perf_counter() - t0)
+
+
+def _import_before_threads() -> None:
+    """Import what the workers import lazily, once, on this thread: colour-science's package
+    imports are not thread-safe (two threads importing it at once raised a circular-import error)."""
+    import colour  # noqa: F401
+    from colour.characterisation import matrix_colour_correction  # noqa: F401
+
+
+class _CancelOnly:
+    """The job context handed to cameras calibrated on helper threads: cancel is honoured, progress
+    is not forwarded (the calling thread reports each finished camera, so the bar only moves on)."""
+
+    def __init__(self, ctx):
+        self._ctx = ctx
+
+    def check_cancel(self) -> None:
+        if self._ctx is not None:
+            self._ctx.check_cancel()
+
+    @property
+    def cancel_requested(self) -> bool:
+        return self._ctx is not None and self._ctx.cancel_requested
+
+    def progress(self, fraction: float, message: str = "") -> None:
+        self.check_cancel()
+
+    def subrange(self, start: float, stop: float) -> "_CancelOnly":
+        return self
 
 
 def pair_model(session: Session | str | Path, pair: int, *, require_accepted: bool = True, **model_options):

@@ -86,7 +86,7 @@ def gamma_encode(rho, params: dict) -> np.ndarray:
     return p["pedestal"] + (1.0 - p["pedestal"]) * e
 
 
-def _fit_gamma(rho: np.ndarray, code: np.ndarray, knee: bool) -> dict:
+def _fit_gamma(rho: np.ndarray, code: np.ndarray, knee: bool, start: dict | None = None) -> dict:
     names = ["pedestal", "log_gain", "gamma", "offset"] + (["knee", "knee_strength"] if knee else [])
     # start at BT.709 with the gain that puts the brightest sample at its code (pedestal ignored)
     j = int(np.argmax(rho))
@@ -97,6 +97,11 @@ def _fit_gamma(rho: np.ndarray, code: np.ndarray, knee: bool) -> dict:
         x0 += [0.85, 1.0]
         lo += [0.5, 0.0]
         hi += [0.999, 5.0]
+    if start is not None and ("knee" in start) == knee:
+        # warm start from a previous fit of nearly the same data (the joint solve's rounds): the
+        # same optimum in a fraction of the iterations
+        warm = [np.log(start["gain"]) if n == "log_gain" else start[n] for n in names]
+        x0 = [float(np.clip(w, a, b)) for w, a, b in zip(warm, lo, hi)]
 
     def params(u):
         d = dict(zip(names, u, strict=True))
@@ -196,13 +201,15 @@ def _folds(n: int, k: int, order: np.ndarray) -> np.ndarray:
     return fold
 
 
-def fit_tone_channel(code, rho, *, model: str = "auto", knee: bool | None = None, folds: int = 5) -> ChannelTone:
+def fit_tone_channel(code, rho, *, model: str = "auto", knee: bool | None = None, folds: int = 5,
+                     start: ChannelTone | None = None) -> ChannelTone:
     """Fit one channel's code → pixel-value curve from samples (codes (N,), targets ρ (N,)).
 
     ``model``: "gamma", "monotone" or "auto" (the lower held-out linear RMS over ``folds``
     interleaved folds, the flexible model only if better by two standard errors;
     the monotone model needs ≥ 12 samples). ``knee``: fit the gamma model's
-    highlight knee (default: only if codes above :data:`KNEE_MIN_CODE` were seen).
+    highlight knee (default: only if codes above :data:`KNEE_MIN_CODE` were seen). ``start``: a
+    previous fit of similar data whose gamma parameters start the final fit (joint-solve rounds).
     """
     if model not in TONE_MODELS:
         raise ValueError(f"unknown tone model {model!r}; known: {', '.join(TONE_MODELS)}")
@@ -224,7 +231,8 @@ def fit_tone_channel(code, rho, *, model: str = "auto", knee: bool | None = None
 
     def fit(m, vv, rr, key):
         if key not in gamma_fits:  # the monotone model extrapolates with the gamma fit of the same data
-            gamma_fits[key] = _fit_gamma(rr, vv, knee)
+            warm = start.params.get("gamma") if (start is not None and key == "all") else None
+            gamma_fits[key] = _fit_gamma(rr, vv, knee, warm)
         g = gamma_fits[key]
         return (g, None) if m == "gamma" else (g, _fit_monotone(rr, vv, top, g))
 
@@ -284,13 +292,15 @@ class ToneFit:
         return cls(tuple(ChannelTone.from_dict(c) for c in d["channels"]))
 
 
-def fit_tone(codes, targets, *, model: str = "auto", **options) -> ToneFit:
-    """Fit all three channels: codes (N, 3) in [0, 1] against pixel-convention targets (N, 3)."""
+def fit_tone(codes, targets, *, model: str = "auto", start: ToneFit | None = None, **options) -> ToneFit:
+    """Fit all three channels: codes (N, 3) in [0, 1] against pixel-convention targets (N, 3);
+    ``start``: a previous fit to warm-start from."""
     v = np.asarray(codes, dtype=float)
     t = np.asarray(targets, dtype=float)
     if v.ndim != 2 or v.shape[1] != 3 or t.shape != v.shape:
         raise ValueError(f"codes and targets must both be (N, 3); got {v.shape} and {t.shape}")
-    return ToneFit(tuple(fit_tone_channel(v[:, c], t[:, c], model=model, **options) for c in range(3)))
+    return ToneFit(tuple(fit_tone_channel(v[:, c], t[:, c], model=model, start=None if start is None
+                                          else start.channels[c], **options) for c in range(3)))
 
 
 # ---------------------------------------------------------------- joint calibration
@@ -371,7 +381,7 @@ def calibrate_camera_response(radiance, codes, neutral, white, *, transmittance=
             opts.setdefault("beta", est.beta)
         curves = est.curves / (wht @ est.curves)[None, :]      # white diffuser → 1
         targets = a @ curves
-        tone = fit_tone(v, targets, model="gamma", folds=0)
+        tone = fit_tone(v, targets, model="gamma", folds=0, start=tone)
         new = tone.decode(v)
         change = float(np.max(np.abs(new - lin)))
         history.append({"iteration": it, "change": change, "alpha": est.alpha, "beta": est.beta,

@@ -131,3 +131,17 @@ def test_cli_calibrates_and_reviews(calibrated, capsys):
     assert cli(["calibrate", "radiometric", str(root / "nope")]) == 2
     assert cli(["calibrate", "radiometric", str(root), "--camera", "cam9"]) == 2
     assert "unknown cameras" in capsys.readouterr().err
+
+
+def test_demo_calibrates_once_then_reuses(shoot, tmp_path):
+    from studio.cli.demo import _calibrate
+
+    root = tmp_path / "session"
+    shutil.copytree(shoot.session, root)
+    first = _calibrate(root, quiet=True)
+    assert [r["camera"] for r in first["cameras"]] == [f"cam{i}" for i in range(1, 9)] and not first["errors"]
+    assert "PASS" in first["table"] and "(" in first["table"]        # filtered cameras' ΔE in brackets
+    stamp = (root / store.calibration_path("cam1")).stat().st_mtime_ns
+    again = _calibrate(root, quiet=True)                              # stored: reused, not re-run
+    assert (root / store.calibration_path("cam1")).stat().st_mtime_ns == stamp
+    assert [r["camera"] for r in again["cameras"]] == [r["camera"] for r in first["cameras"]]

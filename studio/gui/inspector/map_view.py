@@ -114,7 +114,7 @@ class MapView(QWidget):
             for w in (self.cmap, self.auto, self.lo, self.hi):
                 w.setEnabled(False)
         else:
-            self.data = data.astype(np.float32) * scale
+            self.data = np.multiply(data, scale, dtype=np.float32)   # one pass, no temporary
             self.hist.show()
             for w in (self.cmap, self.auto):
                 w.setEnabled(True)
@@ -136,11 +136,16 @@ class MapView(QWidget):
 
     def auto_levels(self, symmetric: bool = False) -> tuple[float, float]:
         """1st-99th percentile of finite values (symmetric about 0 for difference maps)."""
-        vals = self.data[np.isfinite(self.data)] if self.data is not None else np.array([])
-        if vals.size == 0:
+        if self.data is None:
             return 0.0, 1.0
+        # subsample before masking: a 4-Mtexel map is read on the GUI thread, and 400k values
+        # pin the 1st/99th percentiles to well under a histogram bin
+        vals = self.data.ravel()
         if vals.size > 400_000:
             vals = vals[:: vals.size // 400_000]
+        vals = vals[np.isfinite(vals)]
+        if vals.size == 0:
+            return 0.0, 1.0
         lo, hi = np.percentile(vals, [1, 99])
         if symmetric:
             m = max(abs(lo), abs(hi), 1e-9)

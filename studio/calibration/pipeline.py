@@ -160,7 +160,6 @@ def measure_patches(ctx, session: Session, camera: str, radiance: dict, options:
         names += list(ch.patch_names)
         codes.append(m.codes)
         rads.append(rad.radiance)
-        # a patch the multispectral capture could not measure is as unusable as a saturated one
         # a patch the multispectral capture could not measure is as unusable as one the camera
         # could not: the camera's flag first, then the radiance's
         flags += [mf if mf != "ok" else rf for mf, rf in zip(m.flags, rad.flags)]

@@ -64,7 +64,11 @@ def main() -> None:
     t_six, ref = best_of(lambda: invert(ref_px, model, "six"))
     t_three, _ = best_of(lambda: invert(ref_px, model, "three"))
     t_temp, cur = best_of(lambda: invert(frame, model, "temporal", reference=ref))
-    for name, t in (("six", t_six), ("three", t_three), ("temporal", t_temp)):
+    # the reference frame itself: every optimum in the reference's lookup cell (one cell solve per
+    # texel); on the flushed frame blood changes and per-texel noise (σ(Ch)/Ch ≈ 30 % at 0.5 %
+    # noise) move each texel's optimum by several cells
+    t_same, _ = best_of(lambda: invert(ref_px, model, "temporal", reference=ref))
+    for name, t in (("six", t_six), ("three", t_three), ("temporal", t_temp), ("temporal_unchanged", t_same)):
         results[name] = {"seconds": t, "mtexel_per_s": n / t / 1e6}
     per_texel, idx = scipy_baseline(ref_px.reshape(-1, 6), model, args.baseline)
     results["scipy_least_squares"] = {"seconds_per_texel": per_texel, "mtexel_per_s": 1e-6 / per_texel,
@@ -73,7 +77,7 @@ def main() -> None:
     hb_true = sample.truth["flushed"]["hemoglobin"]
     results["temporal_median_rel_error"] = float(np.nanmedian(np.abs(cur.hemoglobin - hb_true) / hb_true))
     print(f"{n:,} texels on {results.get('machine', '')}")
-    for name in ("six", "three", "temporal"):
+    for name in ("six", "three", "temporal", "temporal_unchanged"):
         print(f"  {name:9s} {results[name]['seconds']:.3f} s  {results[name]['mtexel_per_s']:6.1f} Mtexel/s")
     print(f"  scipy least_squares per texel: {per_texel * 1e3:.2f} ms  ({1e-3 / per_texel:.2f} ktexel/s); "
           f"six mode is {results['speedup_six_vs_scipy']:,.0f}x faster")

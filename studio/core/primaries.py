@@ -65,7 +65,7 @@ class SixPrimaryModel:
     """
 
     def __init__(self, clear_response, filtered_response, illuminant, skin: SkinModel | None = None,
-                 *, lut_size: tuple[int, int] = (192, 192), melanin_max: float = 0.5,
+                 *, lut_size: tuple[int, int] = (192, 96), melanin_max: float = 0.5,
                  hemoglobin_max: float = 0.32, skin_params: dict[str, float] | None = None,
                  name: str = ""):
         self.clear_response = check_spectral(clear_response, "clear_response", axis=0)
@@ -190,7 +190,7 @@ class SixPrimaryModel:
         try:
             return cls(np.array(data["clear_response"], float), np.array(data["filtered_response"], float),
                        np.array(data["illuminant"], float), skin_params=data.get("skin_params") or {},
-                       lut_size=tuple(data.get("lut_size", (192, 192))),
+                       lut_size=tuple(data.get("lut_size", (192, 96))),
                        melanin_max=float(data.get("melanin_max", 0.5)),
                        hemoglobin_max=float(data.get("hemoglobin_max", 0.32)), name=data.get("name", ""))
         except KeyError as exc:

@@ -35,15 +35,20 @@ def test_skin_is_red_and_the_filter_shifts_the_primaries(pair_model):
 
 
 def test_lookup_surfaces_match_the_model_at_their_nodes(pair_model):
+    """At the nodes exactly; between them within 2e-4 median (96 hemoglobin nodes suffice)."""
     ax = pair_model.axes
     lut = pair_model.lut
-    assert lut.shape == (192, 192, 6)
+    assert lut.shape == (192, 96, 6)   # melanin × hemoglobin nodes (science.md §3)
     np.testing.assert_allclose(ax.melanin, 0.5 * ax.u ** 3)
-    for i, j in [(0, 0), (50, 70), (191, 191), (120, 30)]:
+    for i, j in [(0, 0), (50, 70), (191, 95), (120, 30)]:
         np.testing.assert_allclose(lut[i, j], pair_model.render(ax.melanin[i], ax.hemoglobin[j]), rtol=1e-12)
+    rng = np.random.default_rng(0)
+    mel, hb = rng.uniform(0.005, 0.4, 2000), rng.uniform(0.001, 0.25, 2000)
+    exact = pair_model.render(mel, hb)
+    assert np.median(np.abs(pair_model.render_lut(mel, hb) - exact) / np.maximum(exact, 1e-3)) < 2e-4
     # monotone: more melanin and more blood darken every channel
     assert np.all(np.diff(lut[:, 60], axis=0) < 0)
-    assert np.all(np.diff(lut[40, 10:], axis=0)[:, [0, 1, 3, 4]] < 0)
+    assert np.all(np.diff(lut[40, 5:], axis=0)[:, [0, 1, 3, 4]] < 0)
 
 
 def test_save_and_load_round_trip_as_json_never_pickle(tmp_path, pair_model):

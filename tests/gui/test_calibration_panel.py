@@ -68,7 +68,7 @@ def window(qtbot):
     w.engine.shutdown(cancel=True, timeout=10)
 
 
-def _panel(qtbot, window, solver=resolve):
+def _panel(qtbot, window, solver=None):   # None: the panel's default, the pipeline's resolve
     from studio.gui.calibration.panel import CalibrationPanel
 
     panel = CalibrationPanel(window, solver=solver)

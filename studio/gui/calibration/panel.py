@@ -12,7 +12,7 @@ Every file access and every fit runs in the engine (:mod:`studio.gui.calibration
 panel only reacts on the GUI thread. Errors (no calibrations, a damaged file, a missing video)
 are shown in the banner above the views and never raise out of a slot.
 
-Scriptable API (used by tests and the lead's code): :meth:`open_session`, :meth:`select_camera`,
+Scriptable API (used by the tests and the main window): :meth:`open_session`, :meth:`select_camera`,
 :meth:`toggle_patch`, :meth:`exclude_patches`, :meth:`resolve`, :meth:`review`,
 :meth:`set_thresholds`, :meth:`save_thresholds`, :meth:`load_chart_frame`, :meth:`save_corners`,
 :meth:`export_report`; the signals below tell when the asynchronous steps end.

@@ -19,11 +19,10 @@ Solver = Callable[[CameraCalibration, list[str]], CameraCalibration]
 
 
 def default_solver(cal: CameraCalibration, excluded: list[str]) -> CameraCalibration:
-    """The pipeline's re-solve, imported when first used (the panel must open without it)."""
-    try:
-        from studio.calibration.pipeline import resolve
-    except ImportError as exc:
-        raise RuntimeError(f"re-solving needs studio.calibration.pipeline.resolve ({exc})") from None
+    """The pipeline's re-solve (:func:`studio.calibration.pipeline.resolve`), imported when first
+    used so that opening the panel does not load SciPy and colour-science."""
+    from studio.calibration.pipeline import resolve
+
     return resolve(cal, excluded)
 
 

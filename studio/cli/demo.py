@@ -49,8 +49,12 @@ def reusable(folder: Path, preset: str, seed: int, frames: int | None) -> tuple[
     got = {k: src.get(k) for k in want}
     if got != want:
         return False, f"the existing demo session was made with {got}, not {want}"
-    if frames is not None and any(v.frames != frames for t in s.manifest.takes for v in t.videos.values()):
-        return False, f"the existing demo session does not have {frames} frames per take"
+    from studio.synth.presets import PRESETS
+
+    # sessions from before the dark-ended take sequence (no sync marks) lack this field
+    flashes = frames if frames is not None else PRESETS[preset].frames if preset in PRESETS else None
+    if src.get("flashes_per_take") is None or src.get("flashes_per_take") != flashes:
+        return False, f"the existing demo session does not have {flashes} flashes per take"
     return True, "reusing the existing demo session"
 
 

@@ -19,13 +19,13 @@ class Preset:
     name: str
     width: int
     height: int
-    frames: int                       # frames per take (per camera, about)
+    frames: int                       # flashes per take (each camera records them + dark lead-in/tail)
     expressions: tuple[str, ...]      # takes, in shooting order
     texture_size: int                 # UV maps (texels per side)
     mesh_resolution: int              # grid vertices per side (2·(n−1)² triangles)
     supersample: int                  # sub-pixels per pixel side (pixel integration) of the face
-    chart_frames: int                 # frames of each colour-chart recording
-    board_frames: int                 # frames of each pair's board sweep
+    chart_frames: int                 # flashes of each colour-chart recording
+    board_frames: int                 # flashes of each pair's board sweep
     multispectral_size: tuple[int, int]
     crf: int = 18                     # H.264 quality
     blur_sigma: float = 0.5           # lens + optical low-pass blur, pixels

@@ -3,7 +3,8 @@
 A real shoot's rig log is written by :class:`studio.rig.client.RigClient` while it drives the
 controller. Here the same firmware model the emulator uses (:class:`studio.rig.sim.SimFirmware`)
 is driven with the same command sequence as the client (handshake, watchdog heartbeats every
-0.5 s, ``start_take``: strobe on then record all; ``stop_take``: record stop then strobe off), on
+0.5 s; a recording is record all, a dark lead-in, strobe on … strobe off, a dark tail, record
+stop — see :meth:`VirtualHost.record`), on
 a simulated clock, and every request, reply, event, state change and take boundary is written by
 :class:`studio.rig.riglog.RigLog` — so synthetic logs are byte-for-byte in the real format and
 carry the device times (µs) the session's strobe timing comes from.
@@ -15,7 +16,7 @@ firmware booted (at rig time 0). Bytes take 10 bits at 115,200 baud on the wire.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from studio.rig import protocol as P
@@ -27,6 +28,19 @@ __all__ = ["VirtualHost", "TakeTiming"]
 BYTE_S = 10.0 / 115200.0       # one byte on the wire (8N1)
 HEARTBEAT_S = 0.5              # the client's idle STATUS period
 FIRMWARE_S = 0.0002            # firmware time to parse and execute one line
+#: dark lead-in from REC START to STROBE START (s): longer than any camcorder's start latency
+#: (≤ 0.25 s in the virtual rig, :mod:`studio.synth.cameras`) plus a few frames
+LEAD_S = 0.4
+#: dark tail from STROBE STOP to REC STOP (s): a few frames in every camera after the last flash
+TAIL_S = 0.1
+#: sync marks: single flashes in the dark lead-in and tail, this many strobe periods apart
+#: (and from the strobe's first and last flash). A flash that falls in a camera's vertical
+#: blanking (its readout is ≈ 85 % of the frame) lights whole frames and says nothing of the
+#: camera's sub-frame phase; flashes (n + ½) periods apart split half a frame apart, so of two
+#: at least one splits inside the rows of every camera whose blanking is under half a frame.
+MARK_SPACING_PERIODS = 2.5
+#: sync marks before the strobe and after it
+MARKS = 2
 
 
 @dataclass
@@ -44,9 +58,11 @@ class TakeTiming:
     width_s: float | None
     phase_s: float | None
     strobe_off: float | None = None  # STROBE OFF (rig time)
+    marks: list[float] = field(default_factory=list)  # rising edges of the sync marks (rig time)
 
     def flash_times(self, until: float) -> list[float]:
-        """Rising edges of every flash from STROBE ON up to ``until`` (rig time)."""
+        """Rising edges of every flash of the strobe (not the sync marks) from STROBE ON up to
+        ``until`` (rig time)."""
         if self.strobe_on is None:
             return []
         out, k = [], 0
@@ -140,44 +156,78 @@ class VirtualHost:
         self.call(P.light("all", on))
 
     def configure_strobe(self, freq_hz: float, width_us: int, phase_us: int = 0) -> dict:
+        self._strobe_cfg = (freq_hz, width_us, phase_us)
         return dict(self.call(P.strobe_cfg(freq_hz, width_us, phase_us, 0)).fields)
+
+    def _sync_marks(self, n: int, period: float) -> list[float]:
+        """Fire ``n`` single flashes ``MARK_SPACING_PERIODS`` periods apart; their rig times."""
+        freq, width, _ = self._strobe_cfg
+        self.call(P.strobe_cfg(freq, width, 0, 1))
+        times = []
+        for i in range(n):
+            if i:
+                self.wait_until(times[-1] + MARK_SPACING_PERIODS * period)
+            reply = self.call(P.strobe_start())
+            times.append((int(reply.fields["t"]) - self.fw.us(0.0)) / 1e6)
+            self.wait_until(self.now + 2 * width * 1e-6)  # the pulse is over: the strobe is idle
+        self.call(P.strobe_cfg(*self._strobe_cfg, 0))
+        return times
 
     def _trig_time(self, reply: P.Reply) -> float:
         return (int(reply.fields["t"]) - self.fw.us(0.0)) / 1e6
 
-    def record(self, name: str, expression: str, duration: float, strobe: bool, tail: float = 0.45) -> TakeTiming:
-        """One recording: (strobe on,) record all, ``duration`` s, record stop (, strobe off).
+    def record(self, name: str, expression: str, duration: float, strobe: bool, lead: float = LEAD_S,
+               tail: float = TAIL_S) -> TakeTiming:
+        """One recording: record all, (``lead`` s dark, strobe on, ``duration`` s, strobe off,
+        ``tail`` s dark,) record stop.
 
-        The strobe keeps flashing ``tail`` s after REC STOP: camcorders stop recording a
-        latency after their trigger (the operator waits before stopping the lights).
+        Under the strobe every recording starts and ends dark: the lead-in outlasts every
+        camcorder's start latency, so the first flash and the last one fall inside every camera's
+        recording and show as brightness edges (the first lights only the lower rows of one frame,
+        the last only the upper rows of another). Those edges are what strobe synchronisation
+        measures (Bradley et al. 2009 §4: the split scanline of a flash). With the strobe running
+        all through a recording (as before) every row of every frame integrates exactly one
+        flash, per-row brightness is flat and the cameras' sub-frame offsets are unobservable.
         """
-        strobe_reply = None
-        strobe_on = None
-        if strobe:
-            strobe_reply = self.call(P.strobe_start())
-            strobe_on = (int(strobe_reply.fields["t"]) - self.fw.us(0.0)) / 1e6
         rec = self.call(P.rec_start("all"))
         trigger = self._trig_time(rec)
-        start = self.now
+        start = self.now  # the take spans the recording, dark ends included
+        cfg = self._strobe_cfg if strobe else None
         self.log.write("take", action="start", name=name, expression=expression,
-                       strobe=dict(strobe_reply.fields) if strobe_reply else {}, record=dict(rec.fields))
-        # a camera's record trigger is a pulse (100 ms by default): REC STOP must wait for its end
-        pulse_end = max(self.fw.pulse_end.values(), default=self.now)
-        self.wait_until(max(start + duration, pulse_end + 0.005))
-        rec_stop = self.call(P.rec_stop("all"))
+                       strobe={"freq_hz": cfg[0], "width_us": cfg[1], "phase_us": cfg[2]} if cfg else {},
+                       record=dict(rec.fields))
+        strobe_reply = None
+        strobe_on = None
+        marks: list[float] = []
         if strobe:
-            self.wait_until(self.now + tail)
+            period = 1.0 / self._strobe_cfg[0]
+            self.wait_until(self.now + lead)
+            marks += self._sync_marks(MARKS, period)
+            self.wait_until(marks[-1] + MARK_SPACING_PERIODS * period)
+            strobe_reply = self.call(P.strobe_start())
+            strobe_on = (int(strobe_reply.fields["t"]) - self.fw.us(0.0)) / 1e6
+        lit_from = self.now
+        self.wait_until(lit_from + duration)
         stop_reply = self.call(P.strobe_stop()) if strobe else None
         strobe_off = None
         for ev in self.last_events if stop_reply is not None else []:
             if ev.name == "STROBE OFF":
                 strobe_off = (int(ev.fields["t"]) - self.fw.us(0.0)) / 1e6
+        if strobe:
+            # the last flash rose at most one period before STROBE OFF
+            last = strobe_on + self.fw.strobe.phase_ns / 1e9 + (self.fw.strobe.pulses_at_stop - 1) * period
+            self.wait_until(last + MARK_SPACING_PERIODS * period)
+            marks += self._sync_marks(MARKS, period)
+        # a camera's record trigger is a pulse (100 ms by default): REC STOP must wait for its end
+        pulse_end = max(self.fw.pulse_end.values(), default=self.now)
+        self.wait_until(max(self.now + (tail if strobe else 0.0), pulse_end + 0.005))
+        rec_stop = self.call(P.rec_stop("all"))
         self.log.write("take", action="stop", name=name, expression=expression,
                        strobe=dict(stop_reply.fields) if stop_reply else {}, record=dict(rec_stop.fields))
         s = self.fw.strobe
         return TakeTiming(name, expression, start, self.now, trigger, self._trig_time(rec_stop), strobe_on,
                           s.period_ns / 1e9 if strobe else None, s.width_ns / 1e9 if strobe else None,
-                          s.phase_ns / 1e9 if strobe else None, strobe_off)
+                          s.phase_ns / 1e9 if strobe else None, strobe_off, marks)
 
     def note(self, message: str) -> None:
         self.log.write("note", message=message)

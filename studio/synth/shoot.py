@@ -8,7 +8,7 @@ reach (two or three) are held; frames are encoded as soon as no later flash can 
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -45,8 +45,9 @@ class Filmed:
     """What filming a recording produced, per camera: its timeline and frame count."""
 
     timelines: dict[str, ShutterTimeline]
-    flash_times: list[float]
+    flash_times: list[float]          # the strobe's flashes (numbered 0, 1, … from STROBE ON)
     aux_flash: int | None = None
+    marks: list[float] = field(default_factory=list)   # sync-mark flashes (lit, not numbered)
 
     def frames(self, cam_id: str) -> int:
         return self.timelines[cam_id].frames
@@ -60,7 +61,7 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
     """Film ``scene`` with ``cameras`` over the recording ``timing``; write one video per camera.
 
     ``scene.render(cam, t)`` is called with scene time ``t = flash time − scene_t0`` (default:
-    the record trigger). ``on_flash(index, flash_time, images, aux_index)`` sees every flash's
+    the first flash, STROBE ON). ``on_flash(index, flash_time, images, aux_index)`` sees every flash's
     images (for the ground truth; their ``linear`` is kept only within one flash of
     ``aux_index``, None elsewhere); with ``aux_middle`` the middle flash is rendered with auxiliary maps
     (its index is returned as ``aux_flash``).
@@ -70,38 +71,42 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
     """
     if timing.strobe_on is None:
         raise ValueError(f"recording {timing.name!r} has no strobe: the virtual rig films under strobe only")
-    t0 = timing.trigger if scene_t0 is None else scene_t0
+    t0 = timing.strobe_on if scene_t0 is None else scene_t0
     timelines, composers, sensors = {}, {}, {}
     for cam in cameras:
         rng = np.random.default_rng([int(seed), cam.number, 101])
         timelines[cam.id] = camera_timeline(cam, timing, rng, max_frames)
-        composers[cam.id] = FrameComposer(timelines[cam.id], timing.width_s)
+        composers[cam.id] = FrameComposer(timelines[cam.id], timing.width_s, shape=(cam.height, cam.width, 3))
         sensors[cam.id] = Sensor(cam, rng)
     first = min(tl.start for tl in timelines.values()) - max(c.frame_period for c in cameras) - timing.width_s
     until = max(composers[c.id].needs_flashes_until() for c in cameras)
     flashes = [t for t in timing.flash_times(until) if t >= first]
+    marks = [t for t in timing.marks if first <= t <= until]
+    # every flash lights the scene, the sync marks too; only the strobe's flashes are numbered
+    events = sorted([(t, i) for i, t in enumerate(flashes)] + [(t, None) for t in marks])
     aux_flash = len(flashes) // 2 if aux_middle else None
     writers = {c.id: VideoWriter(videos[c.id], c.width, c.height, NOMINAL_RATE, crf=crf)
                for c in cameras}
 
-    def camera_step(cam: VirtualCamera, tf: float, i: int) -> FlashImage:
+    def camera_step(cam: VirtualCamera, tf: float, i: int | None) -> FlashImage:
         # one camera's whole path for one flash; each camera's state is touched by one thread
-        img = scene.render(cam, tf - t0, want_aux=i == aux_flash)
+        img = scene.render(cam, tf - t0, want_aux=i is not None and i == aux_flash)
         for _, frame in composers[cam.id].add(tf, img.linear):
             writers[cam.id].write(sensors[cam.id].record(frame))
-        if aux_flash is None or abs(i - aux_flash) > 1:
+        if i is None or aux_flash is None or abs(i - aux_flash) > 1:
             img = FlashImage(None, img.depth, img.aux)  # only depth goes on: keep memory flat
         return img
 
     pool = ThreadPoolExecutor(max_workers=max(1, min(workers, len(cameras))), thread_name_prefix="camera")
     try:
-        for i, tf in enumerate(flashes):
+        for n, (tf, i) in enumerate(events):
             if progress is not None:
-                progress(i / max(len(flashes), 1), f"{timing.name}: flash {i + 1}/{len(flashes)}")
+                what = f"flash {i + 1}/{len(flashes)}" if i is not None else "sync mark"
+                progress(n / max(len(events), 1), f"{timing.name}: {what}")
             scene.prepare(tf - t0)
             futures = {cam.id: pool.submit(camera_step, cam, tf, i) for cam in cameras}
             images = {cid: fut.result() for cid, fut in futures.items()}
-            if on_flash is not None:
+            if on_flash is not None and i is not None:
                 on_flash(i, tf, images, aux_flash)
         for cam in cameras:
             for _, frame in composers[cam.id].finish():
@@ -117,4 +122,4 @@ def film(scene, cameras: list[VirtualCamera], timing: TakeTiming, videos: dict[s
         pool.shutdown(wait=True)
     if progress is not None:
         progress(1.0, f"{timing.name}: done")
-    return Filmed(timelines, flashes, aux_flash)
+    return Filmed(timelines, flashes, aux_flash, marks)

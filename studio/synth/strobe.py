@@ -96,12 +96,15 @@ class FrameComposer:
     Call :meth:`add` with every flash (in increasing time) and its linear image; it returns the
     frames completed so far (index, linear image) — those whose last row ended before this flash.
     :meth:`finish` returns the rest. ``ambient`` is a steady linear image added to every frame
-    (default none: the studio is dark between flashes).
+    (default none: the studio is dark between flashes). ``shape`` (rows, columns, channels) sizes
+    the frames no flash reaches (the dark lead-in and tail of a recording); without it they are
+    sized from the first flash image.
     """
 
     timeline: ShutterTimeline
     width: float
     ambient: np.ndarray | float = 0.0
+    shape: tuple[int, ...] | None = None
     _acc: dict[int, np.ndarray] = field(default_factory=dict)
     _next: int = 0
     _like: np.ndarray | None = None
@@ -133,10 +136,13 @@ class FrameComposer:
 
     def _pop(self, k: int) -> tuple[int, np.ndarray]:
         img = self._acc.pop(k, None)
-        if img is None:  # no flash reached this frame (the strobe had stopped): only ambient light
-            if self._like is None:
+        if img is None:  # no flash reached this frame (strobe not yet on, or off): only ambient light
+            if self._like is not None:
+                img = self._like.copy()
+            elif self.shape is not None:
+                img = np.zeros(self.shape, dtype=np.float32)
+            else:
                 raise RuntimeError(f"frame {k} came before any flash: nothing to size it from")
-            img = self._like.copy()
         return k, img + self.ambient
 
     def finish(self) -> list[tuple[int, np.ndarray]]:

@@ -8,7 +8,8 @@ The shoot, in order, as on a real stage (thesis §4.2, §5.4–5.5): the rig is 
 LEDs set to strobe at the frame rate; both colour charts are filmed by all eight cameras; the
 ChArUco board is swept in front of each stereo pair; the multispectral camera images both charts
 (33 bands × 3 exposures); then the takes — neutral first, then the expressions — each a REC
-START … REC STOP under the strobe, logged by the rig log.
+START, a dark lead-in, the strobe's flashes, a dark tail, REC STOP (the dark ends are what strobe
+synchronisation measures: :meth:`studio.synth.rig_script.VirtualHost.record`), logged by the rig log.
 
 Output (``out``)::
 
@@ -95,7 +96,7 @@ def _manifest_rig(rig: RigLayout) -> Rig:
 
 def _timing_dict(t: TakeTiming) -> dict:
     return {k: getattr(t, k) for k in ("name", "expression", "start", "stop", "trigger", "stop_trigger",
-                                        "strobe_on", "strobe_off", "period_s", "width_s", "phase_s")}
+                                        "strobe_on", "strobe_off", "period_s", "width_s", "phase_s", "marks")}
 
 
 def synthesize(ctx, out: str | Path, preset: str | Preset = "tiny", *, frames: int | None = None,
@@ -189,9 +190,11 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
     period = 1001.0 / 30000.0
     cal = Calibration()
 
-    def record(name, expression, n_frames):
+    def record(name, expression, n_flashes):
+        # n flashes: the strobe runs (n − ½) periods (STROBE ON fires the first at once); the
+        # recording adds the rig script's dark lead-in and tail around them
         host.wait_until(host.now + PAUSE_S)
-        return host.record(name, expression, (n_frames + 0.5) * period, strobe=True)
+        return host.record(name, expression, (n_flashes - 0.5) * period, strobe=True)
 
     def rel_videos(folder: str, cams) -> tuple[dict, dict]:
         rel = {c.id: f"{folder}/{c.id}.mp4" for c in cams}
@@ -205,7 +208,6 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
             rel, paths = rel_videos(f"calibration/charts/{name}", rig.cameras)
             scene = ChartScene(ch, rig, illum, p.target_supersample, p.blur_sigma)
             filmed = film(scene, rig.cameras, timing, paths, seed * 1000 + 11 + i, crf=p.crf,
-                          max_frames=p.chart_frames,
                           progress=lambda f, m, i=i: rep((i + f) / len(CHART_NAMES), m))
             cal.charts.append(ChartCapture(name, {c: Video(rel[c], filmed.frames(c)) for c in rel}))
             frames_written += sum(filmed.frames(c.id) for c in rig.cameras)
@@ -220,13 +222,14 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
         for i, k in enumerate(pairs):
             cams = list(rig.pair(k))
             timing = record(f"calibration-board-pair{k}", "", p.board_frames)
-            motion = BoardMotion(spec, k, (p.board_frames + 0.5) * period, seed)
+            motion = BoardMotion(spec, k, p.board_frames * period, seed)
             poses = []
             rel, paths = rel_videos(f"calibration/board/pair{k}", cams)
             filmed = film(BoardScene(motion, rig, p.target_supersample, p.blur_sigma), cams, timing, paths,
-                          seed * 1000 + 21 + k, crf=p.crf, max_frames=p.board_frames,
+                          seed * 1000 + 21 + k, crf=p.crf,
                           on_flash=lambda f, tf, imgs, aux, tm=timing, mo=motion: poses.append(
-                              {"R": mo.pose(tf - tm.trigger)[0].tolist(), "t": mo.pose(tf - tm.trigger)[1].tolist()}),
+                              {"R": mo.pose(tf - tm.strobe_on)[0].tolist(),
+                               "t": mo.pose(tf - tm.strobe_on)[1].tolist()}),
                           progress=lambda f, m, i=i: rep((i + f) / len(pairs), m))
             cal.boards.append(BoardCapture(k, spec.to_dict(), {c: Video(rel[c], filmed.frames(c)) for c in rel}))
             frames_written += sum(filmed.frames(c.id) for c in cams)
@@ -257,7 +260,7 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
     takes = []
     for i, expr in enumerate(p.expressions):
         timing = record(expr, expr, p.frames)
-        duration = (p.frames + 0.5) * period
+        duration = p.frames * period  # scene time 0 = the first flash (STROBE ON)
         motion = TakeMotion(face, expr, duration, seed, maps.hemoglobin, maps.regions)
         scene = FaceScene(renderer, motion, p.supersample, p.blur_sigma)
         rel, paths = rel_videos(f"takes/{expr}", rig.cameras)
@@ -265,7 +268,7 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
         weights: dict[str, list[float]] = {"strain": [], "emotion": []}
 
         def on_flash(f, tf, imgs, ref, expr=expr, timing=timing, scene=scene, motion=motion):
-            ts = tf - timing.trigger
+            ts = tf - timing.strobe_on
             verts.append(scene.vertices)
             weights["strain"].append(float(motion.geometry_weight(ts)))
             weights["emotion"].append(float(motion.emotion_weight(ts)))
@@ -276,7 +279,7 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
                 elif ref is not None and abs(f - ref) == 1:
                     truth.neighbour(expr, cid, "prev" if f < ref else "next", img)
 
-        filmed = film(scene, rig.cameras, timing, paths, seed * 1000 + 31 + i, crf=p.crf, max_frames=p.frames,
+        filmed = film(scene, rig.cameras, timing, paths, seed * 1000 + 31 + i, crf=p.crf,
                       on_flash=on_flash, aux_middle=True,
                       progress=lambda f, m, i=i: rep((i + f) / len(p.expressions), m))
         verts.close()
@@ -292,7 +295,8 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
     host.close()
     manifest = Manifest(f"virtual shoot (preset {p.name}, seed {seed})", _manifest_rig(rig), takes, cal, [],
                         "rig-log.jsonl", {"kind": "synthetic", "generator": f"studio synth {__version__}",
-                                          "preset": p.name, "seed": int(seed)},
+                                          "preset": p.name, "seed": int(seed),
+                                          "flashes_per_take": p.frames},
                         created=time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime(EPOCH)))
     Session.create(s_dir, manifest)
     truth.index({"generator": f"studio synth {__version__}", "preset": p.to_dict(), "seed": int(seed),

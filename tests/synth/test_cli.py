@@ -23,7 +23,11 @@ def test_synth_cli(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["takes"] == ["neutral"] and summary["seed"] == 5
     s = Session.open(summary["session"])
-    assert s.verify_videos() == [] and s.manifest.take("neutral").videos["cam8"].frames == 2
+    assert s.verify_videos() == []
+    # two flashes, inside a recording that starts and ends dark (lead-in and tail)
+    from studio.synth.truth import GroundTruth
+    assert len(GroundTruth(out / "truth").flash_times("neutral")) == 2
+    assert s.manifest.take("neutral").videos["cam8"].frames > 2
     # a second run refuses to replace it without --force, and says so
     assert main(["synth", "--out", str(out), *FAST]) == 2
     assert "--force" in capsys.readouterr().err

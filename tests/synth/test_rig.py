@@ -14,7 +14,7 @@ from studio.session.exr import read_exr, write_exr
 from studio.synth.cameras import FACE_CENTRE, camcorder_tone_curve, make_rig_layout
 from studio.synth.face_mesh import make_face_mesh
 from studio.synth.mesh_io import write_obj
-from studio.synth.rig_script import VirtualHost
+from studio.synth.rig_script import LEAD_S, VirtualHost
 from studio.synth.synthesize import synthesize
 from studio.synth.truth import GroundTruth
 
@@ -59,8 +59,12 @@ def test_virtual_host_logs_like_the_client(tmp_path):
     assert records[0]["name"] == "BOOT" and records[0]["t"] >= 1000.0
     assert {r["action"] for r in records if r["kind"] == "take"} == {"start", "stop"}
     assert int(cfg["period_ns"]) == round(timing.period_s * 1e9)
-    assert timing.strobe_on < timing.trigger < timing.start < timing.stop_trigger < timing.strobe_off
-    assert timing.stop_trigger - timing.trigger == pytest.approx(1.2, abs=0.02)
+    # a recording starts and ends dark: record, sync marks, the strobe, sync marks, record stop
+    assert timing.trigger < timing.start < timing.marks[0] < timing.marks[1] < timing.strobe_on
+    assert timing.strobe_on < timing.strobe_off < timing.marks[2] < timing.marks[3] < timing.stop_trigger
+    # the strobe runs the asked duration; the recording adds the lead-in, the marks and the tail
+    assert timing.strobe_off - timing.strobe_on == pytest.approx(1.2, abs=0.02)
+    assert timing.marks[0] - timing.trigger == pytest.approx(LEAD_S, abs=0.02)
     flashes = timing.flash_times(10.0)
     assert flashes[-1] <= timing.strobe_off and np.allclose(np.diff(flashes), timing.period_s)
     assert not [r for r in records if r.get("name") == "WDOG"]  # heartbeats kept it alive

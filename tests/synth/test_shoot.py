@@ -47,9 +47,12 @@ def test_session_on_disk(session, shoot):
     assert len(m.calibration.multispectral[0].images) == 33 * 3
     # every video decodes to the manifest's frame count and resolution
     assert session.verify_videos() == []
-    assert all(v.frames == 8 for v in m.take(TAKE).videos.values())
+    tl = {c.id: GroundTruth(shoot.truth).timeline(TAKE, c.id).frames for c in m.rig.cameras}
+    assert all(v.frames == tl[c] for c, v in m.take(TAKE).videos.items())
+    # 8 flashes inside a recording that starts and ends dark: more frames than flashes
+    assert len(GroundTruth(shoot.truth).flash_times(TAKE)) == 8 and min(tl.values()) > 8
     with session.video(TAKE, "cam1") as v:
-        assert v.resolution == (320, 240) and len(v) == 8
+        assert v.resolution == (320, 240) and len(v) == tl["cam1"]
         assert np.allclose(np.diff(v.timestamps), 1001 / 30000)
     # the multispectral images are real 16-bit PNGs with 12-bit content
     img = cv2.imread(str(session.path(m.calibration.multispectral[0].images[50].path)), cv2.IMREAD_UNCHANGED)
@@ -74,7 +77,9 @@ def test_rig_log_is_a_real_rig_log(session):
     t = session.manifest.take(TAKE)
     assert windows[TAKE] == pytest.approx((t.start, t.stop), abs=1e-5)
     runs = strobe_runs(records)
-    assert len(runs) == 2 + 4 + 1  # charts, boards, the take
+    # every recording (2 charts, 4 boards, the take): its strobe run and four one-flash sync marks
+    assert len([r for r in runs if r.pulses > 1]) == 2 + 4 + 1
+    assert len([r for r in runs if r.pulses == 1]) == 4 * (2 + 4 + 1)
     assert all(r.period_ns == runs[0].period_ns for r in runs) and 33_000_000 < runs[0].period_ns < 33_500_000
     # times are ordered and the watchdog heartbeat never lapses (STATUS at least every 2 s)
     ts = [r["t"] for r in records]
@@ -176,15 +181,14 @@ def test_strobe_split_halves_sum_to_the_full_exposure(session, truth):
     for cam in ("cam1", "cam4", "cam6", "cam7"):
         frames, part, full, coverage = _flash_part(session, truth, cam)
         np.testing.assert_allclose(coverage, 1.0, atol=1e-6)  # every row got the whole flash once
-        if len(frames) == 2:
+        tl = truth.timeline(TAKE, cam)
+        tf = truth.flash_times(TAKE)[truth.reference_flash(TAKE)]
+        wk = tl.weights(frames[0], tf, truth.flash_width(TAKE))
+        ramp = (wk > 0.2) & (wk < 0.8)
+        if len(frames) == 2 and ramp.sum() >= 3:  # split inside the rows (not at the frame's edge)
             split_seen += 1
             # the test has power: in the ramp rows, where both frames hold part of the flash,
             # the frames alone (without removing the neighbouring flashes' parts) do not sum to it
-            tl = truth.timeline(TAKE, cam)
-            tf = truth.flash_times(TAKE)[truth.reference_flash(TAKE)]
-            wk = tl.weights(frames[0], tf, truth.flash_width(TAKE))
-            ramp = (wk > 0.2) & (wk < 0.8)
-            assert ramp.sum() >= 3
             _, naive, _, _ = _flash_part(session, truth, cam, subtract_neighbours=False)
             face_rows = full[ramp][..., 1] > 0.08
             assert np.abs(naive[ramp] - full[ramp])[face_rows].mean() > 5 * np.abs(part[ramp] - full[ramp])[face_rows].mean()

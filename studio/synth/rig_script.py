@@ -168,7 +168,9 @@ class VirtualHost:
             if i:
                 self.wait_until(times[-1] + MARK_SPACING_PERIODS * period)
             reply = self.call(P.strobe_start())
-            times.append((int(reply.fields["t"]) - self.fw.us(0.0)) / 1e6)
+            # the pulse rises the timer's phase after STROBE START (as the strobe's flashes do:
+            # TakeTiming.flash_times, and STROBE ON's phase_ns in the log)
+            times.append((int(reply.fields["t"]) - self.fw.us(0.0)) / 1e6 + self.fw.strobe.phase_ns / 1e9)
             self.wait_until(self.now + 2 * width * 1e-6)  # the pulse is over: the strobe is idle
         self.call(P.strobe_cfg(*self._strobe_cfg, 0))
         return times

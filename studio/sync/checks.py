@@ -72,6 +72,14 @@ def check_recording(clock: FrameClock, events: RecordingEvents, scan: EdgeScan,
     bad = set()
     for a, b in uncertain:
         bad.update(range(a, b + 1))
+    # where no neighbouring frame saw light (a pulse in the dark lead-in or tail that never lit),
+    # a row's level is judged against the recording's fully lit level instead
+    if scan.rows is not None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            span = np.where(scan.vote & (scan.lit - scan.dark > MIN_LIGHT), scan.lit - scan.dark, np.nan)
+            against_lit = (scan.rows.astype(np.float64) - scan.dark) / span
+    else:
+        against_lit = np.full((n, rows), np.nan)
     for ti, li in zip(t, lab):
         ks = clock.frames_of(float(ti), w)
         cover = np.zeros(rows)
@@ -83,6 +91,10 @@ def check_recording(clock: FrameClock, events: RecordingEvents, scan: EdgeScan,
             sel = (wk >= 0.9) & informative[k]
             if sel.any():
                 lit_vals.append(frac[k, sel])
+            else:
+                sel = (wk >= 0.9) & np.isfinite(against_lit[k])
+                if sel.any():
+                    lit_vals.append(against_lit[k, sel])
         lit = float(np.median(np.concatenate(lit_vals))) if lit_vals else float("nan")
         kc, yc = clock.split(float(ti) + w / 2)
         split = yc if 0 <= yc <= rows - 1 else None

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from studio.session.video import VideoError, VideoReader
@@ -67,10 +68,7 @@ def row_profiles(path: str | Path, tone: CameraTone, *, recording: str = "", cam
         lut = tone.lut
         try:
             for i, frame in enumerate(reader.frames(0, n, "gamma")):
-                acc = lut[frame[..., 0], 0].mean(axis=1, dtype=np.float64)
-                acc += lut[frame[..., 1], 1].mean(axis=1, dtype=np.float64)
-                acc += lut[frame[..., 2], 2].mean(axis=1, dtype=np.float64)
-                rows.append((acc / 3.0).astype(np.float32))
+                rows.append(_row_means(np.ascontiguousarray(frame), lut))
                 if progress is not None:
                     progress((i + 1) / n)
         except VideoError as exc:
@@ -84,3 +82,17 @@ def row_profiles(path: str | Path, tone: CameraTone, *, recording: str = "", cam
         raise SyncInputError(f"{who}: no frame of {path} could be decoded ({error}); re-copy the video "
                              "from the camera or leave the camera out")
     return RowProfiles(recording, camera, path, np.stack(rows), pts[:len(rows)], int(reader.width), error)
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_means(rgb, lut):
+    """(H,) float32 mean over columns and channels of the linear values of (H, W, 3) uint8 codes
+    through the per-channel table ``lut`` (256, 3)."""
+    h, w = rgb.shape[0], rgb.shape[1]
+    out = np.empty(h, np.float32)
+    for i in range(h):
+        acc = 0.0
+        for j in range(w):
+            acc += lut[rgb[i, j, 0], 0] + lut[rgb[i, j, 1], 1] + lut[rgb[i, j, 2], 2]
+        out[i] = acc / (3.0 * w)
+    return out

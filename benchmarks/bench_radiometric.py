@@ -1,7 +1,7 @@
 """Radiometric calibration without RAW: response and tone-curve recovery, reprojection ΔE2000, speed.
 
 Data: chart patches of the ColorChecker 24 (Ohta spectra) and the SG-like 140 set
-(:mod:`studio.synth.charts`) under the rig's LED light (164 patches; the multispectral radiance is
+(:mod:`studio.core.charts`) under the rig's LED light (164 patches; the multispectral radiance is
 reflectance × light). Cameras: the virtual rig's 8 cameras for each seed (perturbed measured
 responses, bandpass filter on the right camera of every pair, BT.709-like tone curves with
 pedestal and knee, per-channel gains), and the three measured cameras of colour-science, each
@@ -46,7 +46,7 @@ from studio.core.radiometric import METHODS, estimate_response, relative_full_sc
 from studio.core.response_prior import known_camera_responses
 from studio.core.tone_curve import calibrate_camera_response, neutral_mask
 from studio.synth.cameras import make_rig_layout
-from studio.synth.charts import chart
+from studio.core.charts import chart
 
 NOISE = 0.01
 CODE_NOISE = 0.3 / 255

@@ -29,7 +29,7 @@ import calibration_truth as T  # noqa: E402  (the ground-truth predictions the t
 from studio.calibration import CalibrationInputError, measure_camera, measure_multispectral  # noqa: E402
 from studio.core import library  # noqa: E402
 from studio.session import Session  # noqa: E402
-from studio.synth.charts import CHART_NAMES  # noqa: E402
+from studio.core.charts import CHART_NAMES  # noqa: E402
 from studio.synth.presets import PRESETS  # noqa: E402
 from studio.synth.synthesize import synthesize  # noqa: E402
 from studio.synth.truth import GroundTruth  # noqa: E402

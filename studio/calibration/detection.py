@@ -5,7 +5,7 @@ OpenCV's Macbeth chart detector (``cv2.mcc``, opencv_contrib's "Macbeth Chart mo
 https://docs.opencv.org/4.x/dd/d19/group__mcc.html; OpenCV 5.x API as in
 ``../shared/notes/environment.md``) finds the 4 × 6 Classic and the 10 × 14 Digital SG grid and returns each
 patch's quadrilateral. Its idea of the chart's orientation comes from comparing colours with
-*its* reference values — which for an SG-like chart with other patches (``studio.synth.charts``)
+*its* reference values — which for an SG-like chart with other patches (``studio.core.charts``)
 is meaningless, and can be 180° off even for the Classic. So the patch quads are used for
 geometry only:
 
@@ -40,7 +40,7 @@ from studio.calibration.errors import ChartNotFound, WrongChart
 from studio.calibration.geometry import grid_corners_mm, homography_mm_to_px, patch_sample_points, project_mm
 from studio.calibration.refine import refine_corners
 from studio.calibration.sampling import sample_patches
-from studio.synth.charts import CHART_NAMES, Chart, chart as get_chart
+from studio.core.charts import CHART_NAMES, Chart, chart as get_chart
 
 __all__ = ["ChartDetection", "detect_chart", "detection_from_corners", "orientation_score",
            "MCC_TYPES", "MAX_COST", "MIN_SCORE"]

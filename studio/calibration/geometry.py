@@ -1,7 +1,7 @@
 """Chart geometry in the image: where the patch grid's corners are, the homography from chart
 millimetres to image pixels, and each patch's sampling square.
 
-Conventions (those of :mod:`studio.synth.charts`): chart mm with x to the right, y up, origin at
+Conventions (those of :mod:`studio.core.charts`): chart mm with x to the right, y up, origin at
 the chart's centre, as printed. The *patch grid's outer corners* are the corners of the
 rectangle that just encloses all patches (outer edges of the corner patches), listed top-left,
 top-right, bottom-right, bottom-left of the chart as printed — the four points a supervisor
@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from studio.synth.charts import Chart
+from studio.core.charts import Chart
 
 __all__ = ["grid_corners_mm", "homography_mm_to_px", "project_mm", "patch_sample_points"]
 

@@ -15,7 +15,7 @@ from studio.calibration.errors import CalibrationInputError
 from studio.calibration.frames import average_frames, chart_video_path
 from studio.calibration.sampling import sample_patches
 from studio.session import Session
-from studio.synth.charts import chart as get_chart
+from studio.core.charts import chart as get_chart
 
 __all__ = ["ChartMeasurement", "measure_camera"]
 

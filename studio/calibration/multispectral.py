@@ -45,7 +45,7 @@ from studio.calibration.errors import CalibrationInputError, MultispectralDataEr
 from studio.calibration.sampling import sample_patches
 from studio.core.spectra import WAVELENGTHS
 from studio.session import Session
-from studio.synth.charts import Chart, chart as get_chart
+from studio.core.charts import Chart, chart as get_chart
 
 __all__ = ["MultispectralCube", "PatchRadiance", "load_cube", "merge_robertson", "robertson_weight",
            "detection_image", "patch_radiance", "neutral_patches", "light_spectrum", "measure_multispectral",

@@ -120,7 +120,7 @@ def measure_radiance(ctx, session: Session, charts: tuple[str, ...]):
     :class:`~studio.calibration.errors.MultispectralDataError` naming them.
     """
     from studio.calibration.multispectral import measure_multispectral
-    from studio.synth.charts import chart as get_chart
+    from studio.core.charts import chart as get_chart
 
     _import_before_threads()
     out = {}
@@ -143,7 +143,7 @@ def measure_patches(ctx, session: Session, camera: str, radiance: dict, options:
     """
     from studio.calibration.measure import measure_camera
     from studio.core.tone_curve import neutral_mask
-    from studio.synth.charts import chart as get_chart
+    from studio.core.charts import chart as get_chart
 
     charts, names, codes, rads, flags, neutral, detections, problems = [], [], [], [], [], [], {}, {}
     for i, name in enumerate(options.charts):

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from studio.calibration.geometry import grid_corners_mm, homography_mm_to_px, project_mm
-from studio.synth.charts import Chart
+from studio.core.charts import Chart
 
 __all__ = ["refine_corners"]
 

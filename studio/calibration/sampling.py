@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from studio.calibration.geometry import homography_mm_to_px, project_mm
-from studio.synth.charts import Chart
+from studio.core.charts import Chart
 
 __all__ = ["PatchSamples", "sample_patches", "SATURATED_CODE", "CLIP_CODE", "DARK_CODE", "MIN_PIXELS",
            "INNER_FRACTION", "TRIM"]

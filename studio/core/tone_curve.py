@@ -7,7 +7,7 @@ own linear signal x = k_c·ρ_c, where ρ_c is the pixel-convention value and k_
 and the curve are confounded (only v as a function of ρ is observable); the chart's neutral
 patches fix the scale, because a spectrally flat patch of reflectance a reads ρ_c = a in every
 channel whatever the camera's response. A fitted channel is therefore stored as a
-:class:`studio.session.transfer.ToneCurve` on the camera's linear axis x ∈ [0, 1] plus the gain
+:class:`studio.core.transfer.ToneCurve` on the camera's linear axis x ∈ [0, 1] plus the gain
 k_c, so that ``ρ = curve.decode(v) / k_c``; k_c is the parametric model's estimate of where the
 camera clips (x = 1) — outside the chart's range of values nothing else constrains it.
 
@@ -43,7 +43,7 @@ from scipy.optimize import least_squares, lsq_linear
 
 from studio.core.radiometric import ResponseEstimate, estimate_response
 from studio.core.spectra import check_spectral
-from studio.session.transfer import ToneCurve
+from studio.core.transfer import ToneCurve
 
 __all__ = ["ChannelTone", "ToneFit", "fit_tone_channel", "fit_tone", "gamma_encode", "neutral_mask",
            "CameraResponseCalibration", "calibrate_camera_response", "TONE_MODELS"]

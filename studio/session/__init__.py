@@ -7,7 +7,7 @@ from studio.session.manifest import (Artifact, BoardCapture, Calibration, Camera
                                      Light, Manifest, MultispectralCapture, MultispectralImage, Rig,
                                      SessionError, Take, Video, load_manifest, save_manifest)
 from studio.session.session import Session
-from studio.session.transfer import ToneCurve, tone_curve
+from studio.core.transfer import ToneCurve, tone_curve
 from studio.session.video import VideoError, VideoReader, VideoWriter
 
 __all__ = ["Artifact", "BoardCapture", "Calibration", "Camera", "ChartCapture", "Light", "Manifest",

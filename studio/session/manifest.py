@@ -82,7 +82,7 @@ class Camera:
     model: str
     resolution: tuple[int, int]     # (width, height) px
     frame_rate: float               # Hz
-    tone_curve: str = "bt709"       # the camera's nominal transfer (studio.session.transfer)
+    tone_curve: str = "bt709"       # the camera's nominal transfer (studio.core.transfer)
 
 
 @dataclass

@@ -18,7 +18,7 @@ from studio.session.manifest import (MANIFEST_NAME, Artifact, Manifest, SessionE
                                      manifest_path, save_manifest)
 from studio.session.paths import resolve_inside
 from studio.session.riglog import read_records, take_windows
-from studio.session.transfer import ToneCurve, tone_curve
+from studio.core.transfer import ToneCurve, tone_curve
 from studio.session.video import VideoError, VideoReader
 
 __all__ = ["Session"]

@@ -5,7 +5,7 @@ limited range, BT.709 matrix, as consumer camcorders record (AVCHD is H.264 4:2:
 The reader converts back with the matrix the stream declares (BT.709 when it declares none).
 
 :class:`VideoReader` gives frames as ``uint8`` code values (``"gamma"``, shape (h, w, 3)) or as
-linear float32 values through a :class:`~studio.session.transfer.ToneCurve` (``"linear"``),
+linear float32 values through a :class:`~studio.core.transfer.ToneCurve` (``"linear"``),
 per-frame timestamps in seconds of the file's own clock, random access (``reader[i]``, seeks to
 the keyframe before and decodes forward) and fast sequential iteration.
 """
@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from studio.session.atomic import atomic_path
-from studio.session.transfer import ToneCurve, tone_curve
+from studio.core.transfer import ToneCurve, tone_curve
 
 __all__ = ["VideoWriter", "VideoReader", "VideoError", "frame_rate_fraction", "rgb_to_yuv420", "yuv420_to_rgb"]
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from studio.core import library
 from studio.core.spectra import WAVELENGTHS
-from studio.session.transfer import ToneCurve
+from studio.core.transfer import ToneCurve
 
 __all__ = ["VirtualCamera", "LedPanel", "RigLayout", "make_rig_layout", "perturbed_response",
            "camcorder_tone_curve", "look_at", "FRAME_PERIOD_S", "PAIR_VIEWS"]

@@ -25,7 +25,7 @@ import numpy as np
 from studio.core.spectra import WAVELENGTHS
 from studio.session.atomic import atomic_path, write_json_atomic
 from studio.synth.cameras import FACE_CENTRE, LedPanel, VirtualCamera, look_at
-from studio.synth.charts import BLACK_CARD_REFLECTANCE, Chart
+from studio.core.charts import BLACK_CARD_REFLECTANCE, Chart
 from studio.synth.planar import PlanarTarget, rotation_xyz
 from studio.synth.render import finish_flash
 
@@ -54,7 +54,7 @@ class MultispectralCamera:
 
     def camera(self) -> VirtualCamera:
         """Its geometry as a pinhole camera 900 mm in front of the chart (no distortion)."""
-        from studio.session.transfer import tone_curve
+        from studio.core.transfer import tone_curve
 
         centre = FACE_CENTRE + np.array([0.0, 0.0, 900.0])
         R = look_at(centre, FACE_CENTRE)

@@ -12,7 +12,7 @@ import numpy as np
 
 from studio.synth.board import BoardMotion, board_texture
 from studio.synth.cameras import FACE_CENTRE, RigLayout, VirtualCamera
-from studio.synth.charts import BLACK_CARD_REFLECTANCE, Chart
+from studio.core.charts import BLACK_CARD_REFLECTANCE, Chart
 from studio.synth.expressions import TakeMotion
 from studio.synth.planar import PlanarTarget, rotation_xyz
 from studio.synth.render import FlashImage, SubjectRenderer, finish_flash

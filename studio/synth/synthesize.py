@@ -31,7 +31,7 @@ from studio.session import (BoardCapture, Calibration, Camera, ChartCapture, Lig
                             MultispectralCapture, MultispectralImage, Rig, Session, Take, Video)
 from studio.synth.board import BoardMotion, ChArUcoSpec
 from studio.synth.cameras import RigLayout, make_rig_layout
-from studio.synth.charts import CHART_NAMES, chart
+from studio.core.charts import CHART_NAMES, chart
 from studio.synth.expressions import EXPRESSIONS, TakeMotion
 from studio.synth.face_mesh import FaceMesh, make_face_mesh
 from studio.synth.mesh_io import read_mesh

@@ -15,7 +15,7 @@ import numpy as np
 
 from studio.calibration.geometry import grid_corners_mm
 from studio.core import library
-from studio.synth.charts import chart as get_chart
+from studio.core.charts import chart as get_chart
 from studio.synth.render import shade
 from studio.synth.truth import GroundTruth
 

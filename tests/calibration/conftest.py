@@ -16,7 +16,7 @@ from calibration_figures import FIGURES
 
 from studio.calibration import CalibrationInputError, measure_camera
 from studio.session import Session
-from studio.synth.charts import CHART_NAMES
+from studio.core.charts import CHART_NAMES
 from studio.synth.presets import PRESETS
 from studio.synth.synthesize import synthesize
 from studio.synth.truth import GroundTruth

@@ -13,7 +13,7 @@ from calibration_figures import FIGURES
 from studio.calibration import (ChartDetection, ChartNotFound, WrongChart, average_frames, chart_video_path,
                                 detect_chart, detection_from_corners, sample_patches)
 from studio.calibration.geometry import project_mm
-from studio.synth.charts import CHART_NAMES, chart
+from studio.core.charts import CHART_NAMES, chart
 
 
 def _detected(measurements, name):

@@ -14,7 +14,7 @@ from studio.calibration import MultispectralDataError, measure_multispectral, me
 from studio.calibration.multispectral import robertson_weight
 from studio.core import library
 from studio.session import Session
-from studio.synth.charts import CHART_NAMES
+from studio.core.charts import CHART_NAMES
 
 
 @pytest.fixture(scope="module")

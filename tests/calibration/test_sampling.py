@@ -12,7 +12,7 @@ from studio.calibration import (ChartFootageError, average_frames, chart_video_p
 from studio.calibration.geometry import project_mm
 from studio.calibration.sampling import DARK_CODE, SATURATED_CODE
 from studio.engine.jobs import run_inline
-from studio.synth.charts import CHART_NAMES, chart
+from studio.core.charts import CHART_NAMES, chart
 
 
 @pytest.mark.parametrize("name", CHART_NAMES)

@@ -1,7 +1,7 @@
 """Spectral response estimation on real measured cameras and real chart spectra.
 
 Charts: the ColorChecker 24 (Ohta's spectra) and the 140-patch SG-like set of
-:mod:`studio.synth.charts`, under the studio's LED illuminant, 1 % multiplicative patch noise.
+:mod:`studio.core.charts`, under the studio's LED illuminant, 1 % multiplicative patch noise.
 The camera under test is always left out of the prior's basis.
 """
 
@@ -14,7 +14,7 @@ from studio.core import library
 from studio.core.radiometric import (estimate_response, relative_full_scale_rmse, reprojection_delta_e,
                                      chart_xyz)
 from studio.core.response_prior import PRIOR_CAMERAS, known_camera_responses, response_basis
-from studio.synth.charts import chart
+from studio.core.charts import chart
 
 LIGHT = library.illuminant(library.DEFAULT_ILLUMINANT)
 

@@ -15,9 +15,9 @@ from studio.core import library
 from studio.core.radiometric import relative_full_scale_rmse
 from studio.core.tone_curve import (ChannelTone, ToneFit, calibrate_camera_response, fit_tone_channel,
                                     gamma_encode, neutral_mask)
-from studio.session.transfer import tone_curve
+from studio.core.transfer import tone_curve
 from studio.synth.cameras import make_rig_layout
-from studio.synth.charts import chart
+from studio.core.charts import chart
 
 
 @pytest.fixture(scope="module")

@@ -394,7 +394,7 @@ def test_chart_layout_and_corner_geometry():
     CHART_CORNERS = np.array([[52.0, 38.0], [268.0, 50.0], [262.0, 204.0], [58.0, 196.0]])
     from studio.gui.calibration.chart_view import chart_layout
     from studio.gui.calibration.corners import homography, project_patch_centres
-    from studio.synth.charts import chart
+    from studio.core.charts import chart
 
     cc = chart("colorchecker24")
     rows, cols, pos = chart_layout(list(cc.patch_names[::-1]), "colorchecker24")

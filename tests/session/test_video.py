@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from studio.session import VideoError, VideoReader, VideoWriter, tone_curve
-from studio.session.transfer import ToneCurve
+from studio.core.transfer import ToneCurve
 
 
 def _frames(n, h=96, w=128):

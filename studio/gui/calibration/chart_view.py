@@ -28,11 +28,11 @@ LEGEND_H = 26
 def chart_layout(names: list[str], chart_name: str) -> tuple[int, int, list[int]]:
     """(rows, cols, grid position of each patch) for ``names`` of one chart.
 
-    Known charts (:mod:`studio.synth.charts`) give their real layout, row-major from the top-left;
+    Known charts (:mod:`studio.core.charts`) give their real layout, row-major from the top-left;
     an unknown chart (or names that do not match) is laid out as a near-square grid in table order.
     """
     try:
-        from studio.synth.charts import chart
+        from studio.core.charts import chart
 
         c = chart(chart_name)
         index = {n: k for k, n in enumerate(c.patch_names)}

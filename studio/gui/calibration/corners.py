@@ -34,7 +34,7 @@ def homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
 def project_patch_centres(chart_name: str, corners: np.ndarray) -> np.ndarray:
     """(P, 2) image positions of a chart's patch centres given its four corners (TL, TR, BR, BL)."""
-    from studio.synth.charts import chart
+    from studio.core.charts import chart
 
     c = chart(chart_name)
     card = np.array([[0, 0], [c.width_mm, 0], [c.width_mm, c.height_mm], [0, c.height_mm]], float)

@@ -10,7 +10,7 @@ import pyqtgraph as pg
 
 from studio.calibration.result import CameraCalibration, Thresholds
 from studio.gui.calibration.style import BACKGROUND, BADGE_COLOURS, CHANNEL_COLOURS
-from studio.session.transfer import tone_curve
+from studio.core.transfer import tone_curve
 
 
 class TonePlot(pg.GraphicsLayoutWidget):

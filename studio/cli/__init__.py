@@ -21,6 +21,22 @@ class CliError(Exception):
     """A user-facing error: printed as ``studio: error: <message>`` with exit code 2."""
 
 
+def open_session_arg(path) -> "Path":
+    """The session folder a user meant by ``path`` (the folder, its session.json, or the
+    ``session`` inside a ``studio synth --out`` folder — said on stderr); CliError otherwise."""
+    from pathlib import Path
+
+    from studio.session import Session, SessionError
+
+    try:
+        root = Session.locate(path)
+    except SessionError as exc:
+        raise CliError(str(exc)) from None
+    if Path(path).resolve() not in (root.resolve(), (root / "session.json").resolve()):
+        print(f"studio: using the session in {root}", file=sys.stderr)
+    return root
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="studio",

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import sys
 
-from studio.cli import CliError
+from studio.cli import CliError, open_session_arg
 
 COLUMNS = [("camera", "camera", "{}"), ("patches", "patches", "{}"),
            ("heldout_median_de", "ΔE00 med (held out)", "{:.2f}"), ("heldout_p95_de", "ΔE00 p95", "{:.2f}"),
@@ -53,7 +53,7 @@ def run_radiometric(args) -> int:
     from studio.session import Session, SessionError
 
     try:
-        session = Session.open(args.session)
+        session = Session.open(open_session_arg(args.session))
         thresholds = store.load_thresholds(session)
     except (SessionError, FileNotFoundError, store.CalibrationStoreError) as exc:
         raise CliError(str(exc)) from None

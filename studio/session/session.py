@@ -5,8 +5,9 @@
 ...     first = v.read(0, "linear")
 >>> s.add_artifact(Artifact("textures", "texture-sequence", "derived/textures", step="texturing"))
 
-Every path is resolved inside the folder (:func:`~studio.session.paths.resolve_inside`); the
-manifest is rewritten atomically on every change.
+Every path is resolved inside the folder (:func:`~studio.session.paths.resolve_inside`). Every
+manifest change goes through the one writer, :mod:`studio.session.writer` (lock, re-read, merge,
+atomic write), so writers in other threads and processes never lose each other's updates.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from __future__ import annotations
 import datetime as _dt
 from pathlib import Path
 
-from studio.session.manifest import (MANIFEST_NAME, Artifact, Manifest, SessionError, load_manifest,
+from studio.session.manifest import (MANIFEST_NAME, Artifact, Manifest, SessionError, Take, load_manifest,
                                      manifest_path, save_manifest)
+from studio.session import writer
 from studio.session.paths import resolve_inside
 from studio.session.riglog import read_records, take_windows
 from studio.core.transfer import ToneCurve, tone_curve
@@ -30,6 +32,7 @@ class Session:
     def __init__(self, manifest: Manifest, root: str | Path):
         self.manifest = manifest
         self.root = Path(root)
+        self._disk = writer.read_digest(self.root)   # the manifest's bytes when last read/written
 
     # -- opening and saving ------------------------------------------------------------------
     @classmethod
@@ -46,12 +49,60 @@ class Session:
             raise FileExistsError(f"{folder} already holds a session ({MANIFEST_NAME}); "
                                   "choose another folder or allow overwriting")
         folder.mkdir(parents=True, exist_ok=True)
-        save_manifest(folder, manifest)
+        with writer.session_lock(folder):
+            if manifest_path(folder).exists() and not overwrite:
+                raise FileExistsError(f"{folder} already holds a session ({MANIFEST_NAME})")
+            save_manifest(folder, manifest)
         return cls(manifest, folder)
 
+    @classmethod
+    def locate(cls, path: str | Path) -> Path:
+        """The session folder meant by ``path``: the folder itself, its ``session.json``, or the
+        ``session`` folder inside what ``studio synth --out`` made. Raises :class:`SessionError`
+        (with a "did you mean" when a session lies one level down) otherwise."""
+        p = Path(path)
+        if manifest_path(p).is_file():
+            return manifest_path(p).parent
+        if p.is_dir():
+            inside = sorted(q.parent for q in p.glob(f"*/{MANIFEST_NAME}"))
+            if len(inside) == 1 and inside[0].name == "session":
+                return inside[0]
+            if inside:
+                raise SessionError(str(manifest_path(p)), [
+                    "no session manifest here (session.json not found); did you mean "
+                    + " or ".join(str(q) for q in inside) + "?"])
+        return manifest_path(p).parent   # load_manifest names what is missing
+
     def save(self) -> None:
-        """Rewrite the manifest (validated, atomically)."""
-        save_manifest(self.root, self.manifest)
+        """Write this in-memory manifest (validated, atomically, under the session's lock).
+
+        Refuses — :class:`SessionError` — when the manifest on disk changed since this session
+        read or wrote it (another process or panel wrote it): overwriting would silently revert
+        that change. Use :meth:`update` for changes, which merges with what is on disk."""
+        with writer.session_lock(self.root):
+            now = writer.read_digest(self.root)
+            if now is not None and now != self._disk:
+                raise SessionError(str(manifest_path(self.root)), [
+                    "the manifest changed on disk since this session was opened (another process or "
+                    "panel wrote it); saving would revert that change — re-open the session, or make "
+                    "the change with Session.update"])
+            save_manifest(self.root, self.manifest)
+            self._disk = writer.read_digest(self.root)
+
+    def update(self, change) -> Manifest:
+        """Change the manifest through the one writer: ``change(manifest)`` is applied to the
+        manifest as it is on disk now (under the lock) and written; this session's ``manifest``
+        becomes what was written. Returns it."""
+        with writer.session_lock(self.root):
+            self.manifest = writer.update(self.root, change)
+            self._disk = writer.read_digest(self.root)
+        return self.manifest
+
+    def reload(self) -> Manifest:
+        """Re-read the manifest from disk (another writer may have changed it)."""
+        self.manifest, _ = load_manifest(self.root, check_files=False)
+        self._disk = writer.read_digest(self.root)
+        return self.manifest
 
     # -- files -------------------------------------------------------------------------------
     def path(self, rel: str) -> Path:
@@ -87,11 +138,22 @@ class Session:
                                     "in the session; write it before recording it")
         if not artifact.created:
             artifact.created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-        others = [a for a in self.manifest.artifacts if a.name != artifact.name]
-        if len(others) != len(self.manifest.artifacts) and not replace:
-            raise ValueError(f"artifact {artifact.name!r} already recorded")
-        self.manifest.artifacts = others + [artifact]
-        self.save()
+
+        def put(m: Manifest) -> None:
+            others = [a for a in m.artifacts if a.name != artifact.name]
+            if len(others) != len(m.artifacts) and not replace:
+                raise ValueError(f"artifact {artifact.name!r} already recorded")
+            m.artifacts = others + [artifact]
+
+        self.update(put)
+
+    def add_take(self, take: Take) -> None:
+        """Record a take (a rig-panel recording, say) in the manifest; a take of that name is
+        replaced (its stop time arrives after its start)."""
+        def put(m: Manifest) -> None:
+            m.takes = [t for t in m.takes if t.name != take.name] + [take]
+
+        self.update(put)
 
     # -- checks ------------------------------------------------------------------------------
     def verify_videos(self) -> list[str]:

@@ -157,4 +157,6 @@ def test_crash_during_save_keeps_manifest(session_dir, monkeypatch):
         s.save()
     monkeypatch.undo()
     assert (session_dir / MANIFEST_NAME).read_text() == before
-    assert sorted(p.name for p in session_dir.iterdir() if p.name.startswith(".")) == []
+    # no temporary file left; only the writer's (empty) lock file
+    assert sorted(p.name for p in session_dir.iterdir() if p.name.startswith(".")) == [".session.lock"]
+    assert (session_dir / ".session.lock").read_text() == ""

@@ -118,3 +118,38 @@ def test_progress_is_throttled_but_the_final_update_always_arrives():
 def test_run_inline_runs_on_the_calling_thread():
     job = run_inline(_count, 3)
     assert job.result() == threading.current_thread().name
+
+
+def test_every_context_is_a_progress_and_none_becomes_a_null_one():
+    from studio.engine import CancelOnly, NullProgress, Progress, as_progress, run_inline
+
+    seen = []
+    job = run_inline(lambda ctx: seen.append(ctx) or isinstance(ctx.subrange(0, 0.5), Progress))
+    assert job.result() is True and isinstance(seen[0], Progress)
+    null = as_progress(None)
+    assert isinstance(null, NullProgress) and isinstance(null, Progress)
+    null.progress(0.5, "nowhere")
+    assert not null.cancel_requested
+
+
+def test_cancel_only_passes_cancel_through_and_drops_progress():
+    from studio.engine import CancelOnly, Engine, Cancelled
+
+    engine = Engine(max_workers=1)
+    reports, started = [], threading.Event()
+
+    def step(ctx):
+        helper = CancelOnly(ctx)
+        started.set()
+        while True:
+            helper.subrange(0.2, 0.4).progress(0.5, "not shown")
+            time.sleep(0.005)
+
+    job = engine.submit(step)
+    job.progressed.connect(lambda f, m: reports.append(m))
+    assert started.wait(10)
+    job.cancel()
+    with pytest.raises(Cancelled):
+        job.result(10)
+    assert "not shown" not in reports
+    engine.shutdown()

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from studio.engine.progress import Progress, as_progress
+
 from studio.calibration.errors import ChartFootageError
 from studio.session import Session
 from studio.session.video import VideoError, VideoReader
@@ -102,17 +104,18 @@ def fully_lit(profiles: np.ndarray) -> np.ndarray:
 
 
 def average_frames(path: str | Path, n_frames: int | None = None, *, start: int = 0, camera: str | None = None,
-                   ctx=None) -> FrameAverage:
+                   ctx: Progress | None = None) -> FrameAverage:
     """Mean and std of the fully lit frames (:func:`fully_lit`) among frames ``start`` … of a
     video, in code values [0, 1]: the first ``n_frames`` of them (None: all).
 
     A video shorter than asked gives the frames it has (``n_frames`` of the result says how
     many); a frame that fails to decode ends the video there if at least one frame was read.
-    ``ctx`` (a :class:`studio.engine.jobs.JobContext`) gets progress per frame and may cancel.
+    ``ctx`` (a :class:`studio.engine.Progress`) gets progress per frame and may cancel.
 
     Raises :class:`ChartFootageError` (naming the camera and the file) when the file is missing
     or unreadable, no frame at all could be decoded, or no frame was fully lit.
     """
+    ctx = as_progress(ctx)
     path = Path(path)
     who = f"camera {camera}" if camera else "the camera"
     if n_frames is not None and n_frames < 1:
@@ -132,8 +135,7 @@ def average_frames(path: str | Path, n_frames: int | None = None, *, start: int 
             # sequential decoding: one seek, then frame after frame (8-bit codes: 1 byte a sample)
             for frame in reader.frames(start, stop, "gamma"):
                 frames.append(np.asarray(frame, dtype=np.uint8))
-                if ctx is not None:
-                    ctx.progress(len(frames) / total, f"{camera or path.name}: frame {len(frames)}/{total}")
+                ctx.progress(len(frames) / total, f"{camera or path.name}: frame {len(frames)}/{total}")
         except VideoError as exc:
             if not frames:
                 raise ChartFootageError(f"chart footage of {who} cannot be decoded: {exc}") from None

@@ -1,6 +1,6 @@
 """One camera's chart footage → its patch values: average the frames, find the chart, sample.
 
-:func:`measure_camera` is an engine step (``ctx`` optional, :mod:`studio.engine.jobs`): it
+:func:`measure_camera` is an engine step (``ctx`` a :class:`studio.engine.Progress`, or None): it
 reports progress while decoding and can be cancelled between frames.
 """
 
@@ -14,8 +14,9 @@ from studio.calibration.detection import ChartDetection, detect_chart, detection
 from studio.calibration.errors import CalibrationInputError
 from studio.calibration.frames import average_frames, chart_video_path
 from studio.calibration.sampling import sample_patches
-from studio.session import Session
 from studio.core.charts import chart as get_chart
+from studio.engine.progress import Progress, as_progress
+from studio.session import Session
 
 __all__ = ["ChartMeasurement", "measure_camera"]
 
@@ -48,7 +49,7 @@ class ChartMeasurement:
 
 
 def measure_camera(session: Session, camera_id: str, chart_name: str, *, manual=None, n_frames: int | None = None,
-                   ctx=None) -> ChartMeasurement:
+                   ctx: Progress | None = None) -> ChartMeasurement:
     """Measure ``chart_name``'s patches in ``camera_id``'s chart footage.
 
     ``manual``: a :class:`ChartDetection` (e.g. saved in the session) or (4, 2) clicked corners
@@ -59,9 +60,9 @@ def measure_camera(session: Session, camera_id: str, chart_name: str, *, manual=
     """
     chart = get_chart(chart_name)
     path = chart_video_path(session, chart_name, camera_id)
-    avg = average_frames(path, n_frames, camera=camera_id, ctx=ctx.subrange(0.0, 0.8) if ctx is not None else None)
-    if ctx is not None:
-        ctx.progress(0.85, f"{camera_id}: finding {chart_name}")
+    ctx = as_progress(ctx)
+    avg = average_frames(path, n_frames, camera=camera_id, ctx=ctx.subrange(0.0, 0.8))
+    ctx.progress(0.85, f"{camera_id}: finding {chart_name}")
     if isinstance(manual, ChartDetection):
         detection = manual
     elif manual is not None:
@@ -74,7 +75,6 @@ def measure_camera(session: Session, camera_id: str, chart_name: str, *, manual=
                                     f"{avg.image_size[1]}: click them again")
     samples = sample_patches(avg.mean, detection, chart)
     noise = sample_patches(avg.std, detection, chart, trim=0.0, saturated=np.inf, clip=np.inf, dark=-np.inf)
-    if ctx is not None:
-        ctx.progress(1.0, f"{camera_id}: {chart_name} measured")
+    ctx.progress(1.0, f"{camera_id}: {chart_name} measured")
     return ChartMeasurement(camera_id, chart_name, samples.mean, samples.std, noise.mean, samples.n_pixels,
                             avg.n_frames, samples.flags, detection)

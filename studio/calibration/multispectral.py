@@ -44,6 +44,7 @@ from studio.calibration.detection import ChartDetection, detect_chart, detection
 from studio.calibration.errors import CalibrationInputError, MultispectralDataError
 from studio.calibration.sampling import sample_patches
 from studio.core.spectra import WAVELENGTHS
+from studio.engine.progress import Progress, as_progress
 from studio.session import Session
 from studio.core.charts import Chart, chart as get_chart
 
@@ -151,13 +152,14 @@ def _read_png(path, full_scale_bits: int) -> np.ndarray:
     return img.astype(np.float32) / float(2 ** (16 - full_scale_bits))
 
 
-def load_cube(session: Session, chart_name: str, *, ctx=None) -> MultispectralCube:
+def load_cube(session: Session, chart_name: str, *, ctx: Progress | None = None) -> MultispectralCube:
     """Read and merge the multispectral capture of ``chart_name`` (every band, every exposure).
 
     Raises :class:`MultispectralDataError` naming what is missing: the capture, a band (of the
     33 of :data:`studio.core.spectra.WAVELENGTHS`), an exposure of a band (each band must have as
     many as the others), an image file, or the factory calibration.
     """
+    ctx = as_progress(ctx)
     caps = [m for m in session.manifest.calibration.multispectral if m.chart == chart_name]
     if not caps:
         have = sorted({m.chart for m in session.manifest.calibration.multispectral}) or ["none"]
@@ -209,8 +211,7 @@ def load_cube(session: Session, chart_name: str, *, ctx=None) -> MultispectralCu
         sat.append(clipped)
         longest.append(stack[-1])
         expos.append(t)
-        if ctx is not None:
-            ctx.progress((b + 1) / len(WAVELENGTHS), f"multispectral {chart_name}: {int(wl)} nm")
+        ctx.progress((b + 1) / len(WAVELENGTHS), f"multispectral {chart_name}: {int(wl)} nm")
     hdr_a = np.stack(hdr)
     radiance = (hdr_a / (counts * sens[:, None, None])).astype(np.float32)
     return MultispectralCube(chart_name, hdr_a, radiance, np.stack(sat), np.stack(longest), np.stack(expos),
@@ -284,7 +285,7 @@ def light_spectrum(radiance: np.ndarray, chart: Chart, usable: np.ndarray,
 
 
 def measure_multispectral(session: Session, chart_name: str, *, manual=None, reference_patches: list[int] | None = None,
-                          ctx=None) -> PatchRadiance:
+                          ctx: Progress | None = None) -> PatchRadiance:
     """Each patch's spectral radiance (P, 33) and the light's spectrum from the multispectral capture.
 
     ``manual``: a :class:`ChartDetection` or (4, 2) clicked corners (TL, TR, BR, BL of the patch
@@ -294,8 +295,8 @@ def measure_multispectral(session: Session, chart_name: str, *, manual=None, ref
     :class:`WrongChart` (detection; click the corners and pass them as ``manual``).
     """
     chart = get_chart(chart_name)
-    sub = (lambda a, b: ctx.subrange(a, b)) if ctx is not None else (lambda a, b: None)
-    cube = load_cube(session, chart_name, ctx=sub(0.0, 0.8))
+    ctx = as_progress(ctx)
+    cube = load_cube(session, chart_name, ctx=ctx.subrange(0.0, 0.8))
     if isinstance(manual, ChartDetection):
         detection = manual
     elif manual is not None:
@@ -307,14 +308,12 @@ def measure_multispectral(session: Session, chart_name: str, *, manual=None, ref
         raise CalibrationInputError(f"the chart corners given for the multispectral camera belong to a "
                                     f"{detection.image_size[0]}×{detection.image_size[1]} image, its images are "
                                     f"{cube.image_size[0]}×{cube.image_size[1]}: click them again")
-    if ctx is not None:
-        ctx.progress(0.9, f"multispectral {chart_name}: sampling the patches")
+    ctx.progress(0.9, f"multispectral {chart_name}: sampling the patches")
     rad, std, band_flags = patch_radiance(cube, detection)
     flags = []
     for p in range(len(rad)):
         row = set(band_flags[p])
         flags.append(next((f for f in ("outside", "saturated", "dark") if f in row), "ok"))
     light, used = light_spectrum(rad, chart, np.array([f == "ok" for f in flags]), reference_patches)
-    if ctx is not None:
-        ctx.progress(1.0, f"multispectral {chart_name}: done")
+    ctx.progress(1.0, f"multispectral {chart_name}: done")
     return PatchRadiance(chart_name, rad, std, band_flags, flags, light, used, detection)

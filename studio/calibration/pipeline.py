@@ -39,6 +39,7 @@ from studio.calibration.result import CameraCalibration, PatchTable, Review, Thr
 from studio.core import library
 from studio.core.radiometric import estimate_response, reprojection_delta_e
 from studio.core.spectra import WAVELENGTHS
+from studio.engine.progress import CancelOnly, as_progress
 from studio.session.session import Session
 
 __all__ = ["CalibrationOptions", "PatchData", "SessionCalibration", "calibrate_session",
@@ -125,7 +126,7 @@ def measure_radiance(ctx, session: Session, charts: tuple[str, ...]):
     _import_before_threads()
     out = {}
     with ThreadPoolExecutor(max_workers=max(1, min(WORKERS, len(charts)))) as pool:   # charts at once
-        measured = list(pool.map(lambda name: measure_multispectral(session, name, ctx=_CancelOnly(ctx)), charts))
+        measured = list(pool.map(lambda name: measure_multispectral(session, name, ctx=CancelOnly(ctx)), charts))
     for name, r in zip(charts, measured):
         refl = get_chart(name).spectra[r.light_patches]
         level = float(np.median(np.mean(r.radiance[r.light_patches] / (refl * r.light[None, :]), axis=1)))
@@ -147,7 +148,7 @@ def measure_patches(ctx, session: Session, camera: str, radiance: dict, options:
 
     charts, names, codes, rads, flags, neutral, detections, problems = [], [], [], [], [], [], {}, {}
     for i, name in enumerate(options.charts):
-        sub = ctx.subrange(i / len(options.charts), (i + 1) / len(options.charts)) if ctx is not None else None
+        sub = as_progress(ctx).subrange(i / len(options.charts), (i + 1) / len(options.charts))
         try:
             m = measure_camera(session, camera, name, manual=(manual or {}).get(name),
                                n_frames=options.frames, ctx=sub)
@@ -299,7 +300,8 @@ def calibrate_camera(ctx, session: Session, camera: str, radiance: dict, light: 
     """Measure and fit one camera (not stored); returns it and per-chart problems."""
     cam = session.manifest.rig.camera(camera)
     manual = store.manual_corners(session).get(camera, {})
-    data, problems = measure_patches(ctx.subrange(0.0, 0.85) if ctx is not None else None, session, camera,
+    ctx = as_progress(ctx)
+    data, problems = measure_patches(ctx.subrange(0.0, 0.85), session, camera,
                                      radiance, options, manual)
     previous = None
     try:
@@ -312,8 +314,7 @@ def calibrate_camera(ctx, session: Session, camera: str, radiance: dict, light: 
               "chart_problems": problems, "manual_corners": sorted(manual)}
     cal = solve(camera, data, light, filter_name=cam.filter, options=options, excluded=excluded,
                 provenance={"inputs": inputs})
-    if ctx is not None:
-        ctx.progress(1.0, f"{camera}: fitted")
+    ctx.progress(1.0, f"{camera}: fitted")
     return cal, problems
 
 
@@ -326,6 +327,7 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
     Cameras are measured and fitted :data:`WORKERS` at a time.
     """
     t0 = time.perf_counter()
+    ctx = as_progress(ctx)
     session = session if isinstance(session, Session) else Session.open(session)
     options = options or CalibrationOptions()
     filmed = {c.chart for c in session.manifest.calibration.charts}
@@ -340,12 +342,12 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
     if unknown:
         raise CalibrationInputError(f"unknown cameras {unknown}; the rig has {', '.join(ids)}")
     _import_before_threads()
-    if ctx is not None:
-        ctx.progress(0.0, "multispectral capture")
-    radiance, light = measure_radiance(ctx.subrange(0.0, 0.1) if ctx is not None else None, session, charts)
+    ctx.progress(0.0, "multispectral capture")
+    radiance, light = measure_radiance(ctx.subrange(0.0, 0.1), session, charts)
     done, errors = {}, {}
-    quiet = _CancelOnly(ctx)
-    # saving stays on this thread: it rewrites the manifest, which two threads must not do at once
+    quiet = CancelOnly(ctx)
+    # saving stays on this thread, in camera order as they finish (the session writer would
+    # serialise concurrent saves anyway)
     with ThreadPoolExecutor(max_workers=max(1, min(WORKERS, len(cameras)))) as pool:
         futures = {pool.submit(calibrate_camera, quiet, session, cam, radiance, light, options): cam
                    for cam in cameras}
@@ -359,8 +361,7 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
                 if save:
                     store.save_calibration(session, cal)
                 done[cam] = cal
-            if ctx is not None:
-                ctx.progress(0.1 + 0.9 * (k + 1) / len(cameras), f"{cam}: {'failed' if cam in errors else 'calibrated'}")
+            ctx.progress(0.1 + 0.9 * (k + 1) / len(cameras), f"{cam}: {'failed' if cam in errors else 'calibrated'}")
     order = {c: i for i, c in enumerate(cameras)}
     return SessionCalibration(dict(sorted(done.items(), key=lambda kv: order[kv[0]])),
                               dict(sorted(errors.items(), key=lambda kv: order[kv[0]])), light,
@@ -372,28 +373,6 @@ def _import_before_threads() -> None:
     imports are not thread-safe (two threads importing it at once raised a circular-import error)."""
     import colour  # noqa: F401
     from colour.characterisation import matrix_colour_correction  # noqa: F401
-
-
-class _CancelOnly:
-    """The job context handed to cameras calibrated on helper threads: cancel is honoured, progress
-    is not forwarded (the calling thread reports each finished camera, so the bar only moves on)."""
-
-    def __init__(self, ctx):
-        self._ctx = ctx
-
-    def check_cancel(self) -> None:
-        if self._ctx is not None:
-            self._ctx.check_cancel()
-
-    @property
-    def cancel_requested(self) -> bool:
-        return self._ctx is not None and self._ctx.cancel_requested
-
-    def progress(self, fraction: float, message: str = "") -> None:
-        self.check_cancel()
-
-    def subrange(self, start: float, stop: float) -> "_CancelOnly":
-        return self
 
 
 def pair_model(session: Session | str | Path, pair: int, *, require_accepted: bool = True, **model_options):

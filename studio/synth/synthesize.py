@@ -27,6 +27,7 @@ from pathlib import Path
 
 from studio import __version__
 from studio.core import library
+from studio.engine.progress import as_progress
 from studio.session import (BoardCapture, Calibration, Camera, ChartCapture, Light, Manifest,
                             MultispectralCapture, MultispectralImage, Rig, Session, Take, Video)
 from studio.synth.board import BoardMotion, ChArUcoSpec
@@ -70,7 +71,7 @@ class _Progress:
     """Maps stage-local progress onto the job's [0, 1] with weights."""
 
     def __init__(self, ctx, weights: dict[str, float]):
-        self.ctx = ctx
+        self.ctx = as_progress(ctx)
         total = sum(weights.values())
         self.starts, acc = {}, 0.0
         for k, w in weights.items():
@@ -81,8 +82,7 @@ class _Progress:
         s, w = self.starts[stage]
 
         def report(fraction: float, message: str = "") -> None:
-            if self.ctx is not None:
-                self.ctx.progress(s + w * min(max(fraction, 0.0), 1.0), message)
+            self.ctx.progress(s + w * min(max(fraction, 0.0), 1.0), message)
         return report
 
 

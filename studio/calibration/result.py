@@ -225,6 +225,8 @@ class Thresholds:
     response_uncertainty: tuple[float, float] = (0.05, 0.10)
     outlier_de: float = 5.0   # a used patch of a clear camera above this held-out ΔE is an ``outlier``
     outlier_rel: float = 0.15  # a used patch above this held-out relative error is an ``outlier``
+    #: share of used patches flagged as outliers: pass ≤ 3 % (mrcal's advice), warn ≤ 10 %, else fail
+    outlier_share: tuple[float, float] = (0.03, 0.10)
 
     CHECKS = ("heldout_median_de", "heldout_p95_de", "heldout_rel_median", "heldout_rel_p95", "tone_rms",
               "response_uncertainty")
@@ -255,11 +257,6 @@ class Thresholds:
         if colourimetric:
             over |= np.nan_to_num(patches.heldout_delta_e, nan=np.inf) > self.outlier_de
         return patches.used & over
-
-    @staticmethod
-    def overall(badges: dict[str, str]) -> str:
-        """The worst of a set of badges (``pass`` for none)."""
-        return "fail" if "fail" in badges.values() else ("warn" if "warn" in badges.values() else "pass")
 
 
 def badge(value: float, pass_max: float, warn_max: float) -> str:

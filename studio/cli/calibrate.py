@@ -19,26 +19,27 @@ import sys
 
 from studio.cli import CliError, open_session_arg
 
-COLUMNS = [("camera", "camera", "{}"), ("patches", "patches", "{}"),
-           ("heldout_median_de", "ΔE00 med (held out)", "{:.2f}"), ("heldout_p95_de", "ΔE00 p95", "{:.2f}"),
-           ("heldout_rel_median", "rel. err med", "{:.1%}"), ("heldout_rel_p95", "rel. err p95", "{:.1%}"),
-           ("tone_rms", "tone RMS", "{:.4f}"), ("response_uncertainty", "σ/peak", "{:.3f}")]
+COLUMNS = [("heldout_median_de", "ΔE00 med (held out)"), ("heldout_p95_de", "ΔE00 p95"),
+           ("heldout_rel_median", "rel. err med"), ("heldout_rel_p95", "rel. err p95"),
+           ("tone_rms", "tone RMS"), ("response_uncertainty", "σ/peak"), ("outlier_share", "outliers")]
+LEGEND = ("ΔE00 in brackets is shown, not judged: a filtered camera is not colourimetric, its fit is judged "
+          "by the relative error.")
 
 
-def _table(rows: list[dict], thresholds) -> str:
-    """Plain-text summary table with pass/warn/fail per check (the supervisor's thresholds)."""
-    head = [title for _, title, _ in COLUMNS] + ["checks"]
+def _table(cals: dict, errors: dict[str, str], thresholds) -> str:
+    """Plain-text summary: per camera the checks and their verdict (the supervisor's thresholds,
+    :func:`studio.calibration.review.camera_checks` — the rule the review panel shows)."""
+    from studio.calibration.review import camera_checks
+
+    head = ["camera", "patches"] + [title for _, title in COLUMNS] + ["verdict"]
     lines = []
-    for r in rows:
-        if r["status"] != "calibrated":
-            lines.append([r["camera"]] + ["—"] * (len(COLUMNS) - 1) + [f"FAILED: {r['error']}"])
-            continue
-        badges = thresholds.checks(r)
-        cells = [fmt.format(r[key]) if key in r else "—" for key, _, fmt in COLUMNS]
-        if not r.get("colourimetric", 1.0):   # ΔE is not judged on filtered cameras
-            cells[2:4] = [f"({c})" for c in cells[2:4]]
-        worst = thresholds.overall(badges)
-        lines.append(cells + [worst.upper() + "".join(f" {k}" for k, b in badges.items() if b == worst != "pass")])
+    for cam, cal in cals.items():
+        c = camera_checks(cal, thresholds)
+        cells = [cam, str(int(cal.patches.used.sum()))] + [c.text(key) for key, _ in COLUMNS]
+        failing = [k for k, b in c.badges.items() if b == c.overall != "pass"]
+        lines.append(cells + [c.overall.upper() + "".join(f" {k}" for k in failing)])
+    for cam, err in errors.items():
+        lines.append([cam] + ["—"] * (len(COLUMNS) + 1) + [f"FAILED: {err}"])
     widths = [max(len(h), *(len(x[i]) for x in lines)) if lines else len(h) for i, h in enumerate(head)]
     out = ["  ".join(h.ljust(w) for h, w in zip(head, widths))]
     out += ["  ".join(x.ljust(w) for x, w in zip(line, widths)) for line in lines]
@@ -71,7 +72,8 @@ def run_radiometric(args) -> int:
                   sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        print(_table(rows, thresholds))
+        print(_table(run.calibrations, run.errors, thresholds))
+        print(LEGEND)
         print(f"{len(run.calibrations)} camera(s) calibrated in {run.seconds:.1f} s; stored in "
               f"{session.root / store.FOLDER}")
     for cam, err in run.errors.items():
@@ -82,10 +84,20 @@ def run_radiometric(args) -> int:
 def run_review(args) -> int:
     from studio.calibration import store
 
+    from studio.app.review import decision_problem
+    from studio.session import Session, SessionError
+
     if args.accept == args.reject:
         raise CliError("give exactly one of --accept or --reject")
     try:
-        cal = store.set_review(args.session, args.camera, "accepted" if args.accept else "rejected",
+        session = Session.open(open_session_arg(args.session), check_files=False)
+    except SessionError as exc:
+        raise CliError(str(exc)) from None
+    problem = decision_problem(session, args.camera, args.reviewer)
+    if problem:
+        raise CliError(problem)
+    try:
+        cal = store.set_review(session, args.camera, "accepted" if args.accept else "rejected",
                                args.reviewer, args.note)
     except (FileNotFoundError, store.CalibrationStoreError, KeyError) as exc:
         raise CliError(str(exc).strip("'\"")) from None

@@ -123,12 +123,12 @@ def _calibrate(session: Path, quiet: bool) -> dict:
             run = run_with_progress(calibrate_session, session, desc="demo: radiometric calibration", quiet=quiet)
         except CalibrationInputError as exc:
             return {"cameras": [], "errors": {}, "table": f"skipped: {exc}"}
-        rows, errors = run.summary_rows(), run.errors
+        rows, errors, cals = run.summary_rows(), run.errors, run.calibrations
     else:
         rows = [{"camera": c, "status": "calibrated", "patches": int(cal.patches.used.sum()),
                  **{k: round(float(v), 4) for k, v in cal.stats.items()}} for c, cal in cals.items()]
         errors = {}
-    return {"cameras": rows, "errors": errors, "table": _table(rows, store.load_thresholds(session))}
+    return {"cameras": rows, "errors": errors, "table": _table(cals, errors, store.load_thresholds(session))}
 
 
 def _summary(folder: Path, made) -> dict:

@@ -7,7 +7,7 @@ from PySide6.QtGui import QBrush, QColor, QFont, QPen
 from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QStyle, QStyledItemDelegate, QStyleOptionViewItem,
                                QTableWidget, QTableWidgetItem)
 
-from studio.gui.calibration.checks import CHECKS, CameraChecks
+from studio.calibration.review import CHECKS, CameraChecks
 from studio.gui.calibration.style import badge_colour
 
 REVIEW_COLOURS = {"accepted": "#2e9d57", "rejected": "#d64541", "pending": "#9a9a9a"}

@@ -19,6 +19,7 @@ from PySide6.QtGui import QColor, QFont, QLinearGradient, QPainter, QPen
 from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QSizePolicy, QToolTip, QVBoxLayout, QWidget
 
 from studio.calibration.result import CameraCalibration, Thresholds
+from studio.calibration.review import patch_grade
 from studio.gui.calibration.style import BACKGROUND, de_colour, swatch_colours, white_level
 
 TITLE_H = 22
@@ -57,6 +58,7 @@ class ChartCanvas(QWidget):
         self.rows_of: list[int] = []      # patch-table row of each drawn patch
         self.positions: list[int] = []
         self.thresholds = Thresholds()
+        self.grade = None
         self.pending: set[str] = set()    # keys whose exclusion changed and is being re-solved
         self.outliers: set[int] = set()
         self.selected: int | None = None
@@ -144,18 +146,19 @@ class ChartCanvas(QWidget):
         small = QFont(self.font())
         small.setPointSizeF(max(6.0, min(9.0, self._cells[0][0].height() * 0.22)))
         p.setFont(small)
+        grade = patch_grade(self.cal, self.thresholds)
+        self.grade = grade
         for k, (left, right) in enumerate(self._cells):
             i = self.rows_of[k]
             half = QRectF(left.x(), left.y(), left.width() / 2, left.height())
             p.fillRect(half, QColor(*captured[i]))
             p.fillRect(half.translated(left.width() / 2, 0), QColor(*fitted[i]))
-            de = float(pt.heldout_delta_e[i])
+            value = float(grade.values[i])
             used = bool(pt.used[i])
-            p.fillRect(right, de_colour(de, self.thresholds.heldout_median_de[0], self.thresholds.outlier_de)
-                       if used else QColor("#3a3a3a"))
+            p.fillRect(right, de_colour(value, grade.pass_max, grade.fail_at) if used else QColor("#3a3a3a"))
             if right.height() > 14:
                 p.setPen(QColor("white") if used else QColor("#9a9a9a"))
-                p.drawText(right, Qt.AlignmentFlag.AlignCenter, f"{de:.1f}" if np.isfinite(de) else "—")
+                p.drawText(right, Qt.AlignmentFlag.AlignCenter, grade.text(i))
             self._decorate(p, i, left, right)
         self._legend(p, 14.0, self.height() - LEGEND_H + 4, self.width() - 28.0)
 
@@ -167,8 +170,14 @@ class ChartCanvas(QWidget):
                 p.drawLine(rect.topLeft(), rect.bottomRight())
                 p.drawLine(rect.topRight(), rect.bottomLeft())
             elif flag in ("saturated", "dark") and rect is left:
-                p.setPen(QColor("#ffffff"))
-                p.drawText(rect, Qt.AlignmentFlag.AlignCenter, "SAT" if flag == "saturated" else "DARK")
+                # on its own dark plate: a saturated patch is near white, a dark one near black
+                text = "SAT" if flag == "saturated" else "DARK"
+                w = p.fontMetrics().horizontalAdvance(text) + 6
+                h = p.fontMetrics().height() + 2
+                plate = QRectF(rect.center().x() - w / 2, rect.center().y() - h / 2, w, h)
+                p.fillRect(plate, QColor(0, 0, 0, 190))
+                p.setPen(QColor("#ffe066"))
+                p.drawText(plate, Qt.AlignmentFlag.AlignCenter, text)
             if i in self.outliers:
                 p.setPen(QPen(QColor("#ff3b3b"), 2.5))
                 p.drawRect(rect.adjusted(-1.5, -1.5, 1.5, 1.5))
@@ -180,15 +189,16 @@ class ChartCanvas(QWidget):
                 p.drawRect(rect.adjusted(-3, -3, 3, 3))
 
     def _legend(self, p: QPainter, x: float, y: float, w: float) -> None:
-        t = self.thresholds
+        g_ = self.grade
         bar = QRectF(x, y, min(220.0, w * 0.3), 10)
         g = QLinearGradient(bar.topLeft(), bar.topRight())
         for v in np.linspace(0, 1, 9):
-            g.setColorAt(float(v), de_colour(v * t.outlier_de, t.heldout_median_de[0], t.outlier_de))
+            g.setColorAt(float(v), de_colour(v * g_.fail_at, g_.pass_max, g_.fail_at))
         p.fillRect(bar, g)
         p.setPen(QColor("#cccccc"))
+        judged = "" if g_.name == "ΔE₀₀" else " (filtered camera: judged by relative error, not ΔE)"
         p.drawText(QRectF(bar.right() + 8, y - 4, w - bar.width() - 8, 18), Qt.AlignmentFlag.AlignLeft,
-                   f"ΔE₀₀ 0…{t.outlier_de:g} · red frame: outlier · ✕ excluded")
+                   f"held-out {g_.name} 0…{g_.fail_at * g_.scale:g}{g_.unit}{judged} · red frame: outlier · ✕ excluded")
 
     # -- interaction -------------------------------------------------------------------------
     def mousePressEvent(self, event) -> None:
@@ -269,9 +279,10 @@ class ChartView(QWidget):
         if cal is not None and chart:
             rows = [i for i, c in enumerate(cal.patches.chart) if c == chart]
             used = [i for i in rows if cal.patches.used[i]]
-            de = cal.patches.heldout_delta_e[used]
-            text = (f"{len(used)}/{len(rows)} patches used · held-out ΔE₀₀ median {np.median(de):.2f}, "
-                    f"max {de.max():.2f}" if used else f"no used patches on {chart}")
+            grade = patch_grade(cal, thresholds)
+            v = grade.values[used] * grade.scale
+            text = (f"{len(used)}/{len(rows)} patches used · held-out {grade.name} median {np.median(v):.2f}{grade.unit}, "
+                    f"max {v.max():.2f}{grade.unit}" if used else f"no used patches on {chart}")
             self.summary.setText(text)
         else:
             self.summary.setText("")

@@ -8,8 +8,9 @@ statistics beside the baselines, and the manual-corner view. Excluding or includ
 (table checkbox, Del/Ins, context menu, or a click on the chart) re-solves that camera in the
 engine at once and stores the result; several quick clicks coalesce into one more re-solve.
 
-Every file access and every fit runs in the engine (:mod:`studio.gui.calibration.steps`); the
-panel only reacts on the GUI thread. Errors (no calibrations, a damaged file, a missing video)
+The state and the rules (verdicts, exclusions, queued re-solves, when a decision may be recorded)
+are :class:`studio.app.review.ReviewModel`'s; every file access and every fit runs in the engine
+(:mod:`studio.app.review_steps`); the panel only binds them to widgets on the GUI thread. Errors (no calibrations, a damaged file, a missing video)
 are shown in the banner above the views and never raise out of a slot.
 
 Scriptable API (used by the tests and the main window): :meth:`open_session`, :meth:`select_camera`,
@@ -28,13 +29,13 @@ from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QProgressBar, QPushButton,
                                QSplitter, QTabWidget, QVBoxLayout, QWidget)
 
+from studio.app import review_steps as steps
+from studio.app.review import ReviewModel
 from studio.calibration.result import CameraCalibration, Thresholds
-from studio.gui.calibration import steps
 from studio.gui.calibration.camera_list import CameraList
 from studio.gui.calibration.chart_view import ChartView
-from studio.gui.calibration.checks import CameraChecks, camera_checks
 from studio.gui.calibration.corners import CornerPicker
-from studio.gui.calibration.patch_table import TOGGLEABLE, PatchTableView
+from studio.gui.calibration.patch_table import PatchTableView
 from studio.gui.calibration.residual_plot import ResidualPlot
 from studio.gui.calibration.response_plot import ResponsePlot
 from studio.gui.calibration.review_box import ReviewBox
@@ -43,6 +44,10 @@ from studio.gui.calibration.thresholds_editor import ThresholdsEditor
 from studio.gui.calibration.tone_plot import TonePlot
 
 TITLE = "Calibration review"
+#: the banner's text on its own background, legible whatever the window's palette
+BANNER_STYLES = {kind: f"QLabel {{ background:{bg}; color:{fg}; border-radius:3px; padding:4px 8px; }}"
+                 for kind, (bg, fg) in {"info": ("#2d333b", "#e6edf3"), "ok": ("#12361f", "#9be9b8"),
+                                        "warn": ("#3d2e00", "#f5c451"), "error": ("#4a1719", "#ffb3ae")}.items()}
 
 
 def _splitter(orientation, *widgets, sizes=None) -> QSplitter:
@@ -71,17 +76,9 @@ class CalibrationPanel(QWidget):
         super().__init__()
         self.window = window
         self.solver: steps.Solver = solver or steps.default_solver
-        self.root: Path | None = None
-        self.session = None
-        self.cals: dict[str, CameraCalibration] = {}
-        self.errors: dict[str, str] = {}
-        self.thresholds = Thresholds()
-        self.checks: dict[str, CameraChecks] = {}
+        self.model = ReviewModel()
         self.camera: str | None = None
-        self.wanted: dict[str, set[str]] = {}   # camera → patches the supervisor wants excluded
         self._jobs: dict[str, object] = {}      # slot ("resolve" / "io") → running JobBridge
-        self._resolving: str | None = None
-        self._again: set[str] = set()           # cameras whose exclusions changed mid re-solve
         self._report = None                     # (path, snapshot, image generator) while rendering
         self._frame_next: tuple[str, str] | None = None   # chart frame asked for while busy
         self._report_timer = QTimer(self)
@@ -175,6 +172,15 @@ class CalibrationPanel(QWidget):
             sc.activated.connect(fn)
         self._update_buttons()
 
+    # -- the model's state, for scripts and tests ----------------------------------------------
+    root = property(lambda self: self.model.root)
+    session = property(lambda self: self.model.session)
+    cals = property(lambda self: self.model.cals)
+    errors = property(lambda self: self.model.errors)
+    checks = property(lambda self: self.model.checks)
+    thresholds = property(lambda self: self.model.thresholds)
+    wanted = property(lambda self: self.model.wanted)
+
     # -- session -----------------------------------------------------------------------------
     def open_session(self, path: str | Path) -> None:
         """Read a session's calibrations in the engine (``session_loaded`` when shown)."""
@@ -186,10 +192,7 @@ class CalibrationPanel(QWidget):
                      on_done=self._session_ready)
 
     def _session_ready(self, loaded: steps.LoadedSession) -> None:
-        self.root, self.session, self.cals, self.errors = loaded.root, loaded.session, loaded.cals, loaded.errors
-        self.wanted = {cam: set(cal.excluded) for cam, cal in self.cals.items()}
-        self._again.clear()
-        self.thresholds = loaded.thresholds
+        self.model.load(loaded)
         self.thresholds_editor.set_thresholds(loaded.thresholds)
         m = self.session.manifest
         self.session_label.setText(f"<b>{m.name}</b> — {self.root} · {len(self.cals)} of "
@@ -228,15 +231,10 @@ class CalibrationPanel(QWidget):
         return out
 
     def filters(self) -> dict[str, str | None]:
-        return {c.id: c.filter for c in self.session.manifest.rig.cameras} if self.session else {}
+        return self.model.filters()
 
     def camera_rows(self) -> list[tuple[str, str]]:
-        """(camera, ``short|full`` description) of every rig camera, in rig order."""
-        if self.session is None:
-            return []
-        return [(c.id, (f"{c.pair}{c.side[0].upper()} {'filtered' if c.filter else 'clear'}"
-                        f"|pair {c.pair} {c.side}, {c.filter or 'no filter'}"))
-                for c in self.session.manifest.rig.cameras]
+        return self.model.camera_rows()
 
     # -- selection and display ---------------------------------------------------------------
     def select_camera(self, camera: str) -> None:
@@ -259,15 +257,9 @@ class CalibrationPanel(QWidget):
 
     def pending(self, camera: str | None = None) -> set[str]:
         """Patches whose exclusion the supervisor changed and whose re-solve has not been stored."""
-        cam = camera or self.camera
-        if cam not in self.cals:
-            return set()
-        p = self.cals[cam].patches
-        stored = {p.key(i) for i, f in enumerate(p.flag) if f == "excluded"}
-        return self.wanted.get(cam, set()) ^ stored
+        return self.model.pending(camera or self.camera)
 
     def _refresh_checks(self) -> None:
-        self.checks = {cam: camera_checks(cal, self.thresholds) for cam, cal in self.cals.items()}
         rows = [(cam, desc, self.checks.get(cam), self.cals[cam].review.status if cam in self.cals else "")
                 for cam, desc in self.camera_rows()]
         self.camera_list.set_rows(rows)
@@ -288,7 +280,8 @@ class CalibrationPanel(QWidget):
 
     def set_thresholds(self, thresholds: Thresholds) -> None:
         """Apply thresholds to the badges and views now (not saved: see :meth:`save_thresholds`)."""
-        self.thresholds = thresholds
+        if not self.model.set_thresholds(thresholds):
+            return
         if self.thresholds_editor.thresholds() != thresholds:
             self.thresholds_editor.set_thresholds(thresholds)
         self._refresh_checks()
@@ -303,8 +296,9 @@ class CalibrationPanel(QWidget):
         if thresholds is not None:
             self.set_thresholds(thresholds)
         self._submit("io", steps.save_thresholds, self.root, self.thresholds, name="save thresholds",
-                     on_done=lambda _t: (self._set_message("Thresholds saved in the session.", "ok"),
-                                         self.thresholds_saved.emit()))
+                     on_done=lambda t: (self.model.thresholds_stored(t),
+                                        self._set_message("Thresholds saved in the session.", "ok"),
+                                        self.thresholds_saved.emit()))
 
     # -- exclusions and re-solve -------------------------------------------------------------
     def toggle_patch(self, key: str) -> None:
@@ -319,17 +313,14 @@ class CalibrationPanel(QWidget):
         cam = self.camera
         if cam not in self.cals:
             return
-        p = self.cals[cam].patches
-        flags = {p.key(i): f for i, f in enumerate(p.flag)}
-        bad = [k for k in keys if flags.get(k) not in TOGGLEABLE]
-        if bad:
-            self._set_message(f"{', '.join(bad)}: left out by the measurement ({flags.get(bad[0], 'unknown')}); "
+        changed, refused = self.model.toggle(cam, keys, exclude)
+        if refused:
+            p = self.cals[cam].patches
+            flag = dict(zip((p.key(i) for i in range(len(p))), p.flag)).get(refused[0], "unknown")
+            self._set_message(f"{', '.join(refused)}: left out by the measurement ({flag}); "
                               "re-measure the chart to use it.", "warn")
-            keys = [k for k in keys if k not in bad]
-        if not keys:
+        if not changed:
             return
-        wanted = self.wanted.setdefault(cam, set())
-        (wanted.update if exclude else wanted.difference_update)(keys)
         self._show_camera()
         self.resolve(cam)
 
@@ -339,19 +330,16 @@ class CalibrationPanel(QWidget):
         cam = camera or self.camera
         if cam not in self.cals:
             return
-        if "resolve" in self._jobs:
-            self._again.add(cam)
+        excluded = self.model.begin_resolve(cam)
+        if excluded is None:
             self.progress.setFormat(f"re-solve of {cam} queued…")
             return
-        excluded = sorted(self.wanted.get(cam, set()))
-        self._resolving = cam
         self._submit("resolve", steps.resolve_camera, self.root, self.cals[cam], excluded, self.solver,
                      name=f"re-solve {cam}", on_done=self._resolved)
 
     def _resolved(self, cal: CameraCalibration) -> None:
         cam = cal.camera
-        self.cals[cam] = cal
-        self._resolving = None
+        nxt = self.model.resolve_ended(cal)
         self._refresh_checks()
         if cam == self.camera:
             self._show_camera()
@@ -360,35 +348,23 @@ class CalibrationPanel(QWidget):
                           f"{s.get('heldout_median_de', float('nan')):.2f}, p95 {s.get('heldout_p95_de', float('nan')):.2f}. "
                           "Review it again.", "ok")
         self.resolved.emit(cam)
-        self._next_resolve()
-
-    def _next_resolve(self) -> None:
-        while self._again:
-            cam = self._again.pop()
-            if cam in self.cals and self.wanted.get(cam, set()) != set(self.cals[cam].excluded):
-                self.resolve(cam)
-                return
+        if nxt is not None:
+            self.resolve(nxt)
 
     # -- review ------------------------------------------------------------------------------
     def review(self, status: str, reviewer: str = "", note: str = "", camera: str | None = None) -> None:
         """Record ``accepted`` / ``rejected`` for a camera (``review_saved`` when stored)."""
         cam = camera or self.camera
-        if cam not in self.cals:
+        if cam is None:
             self._fail("select a calibrated camera to review")
             return
-        if cam == self._resolving or cam in self._again:
-            self._fail(f"{cam} is being re-solved; review the new fit once it is shown")
-            return
-        if self.pending(cam):
-            self._fail(f"{cam} has exclusions that were not re-solved ({', '.join(sorted(self.pending(cam)))}); "
-                       "re-solve it (Ctrl+R) before deciding")
-            return
-        if not reviewer:
-            self._fail("enter the reviewer's name before accepting or rejecting")
+        problem = self.model.decision_problem(cam, reviewer)
+        if problem:
+            self._fail(problem)
             return
 
         def done(cal):
-            self.cals[cal.camera] = cal
+            self.model.reviewed(cal)
             self._refresh_checks()
             if cal.camera == self.camera:
                 self.review_box.show_review(cal.camera, cal.review)
@@ -477,7 +453,7 @@ class CalibrationPanel(QWidget):
         self._report = None
         m = self.session.manifest
         text = report.build_report(m.name, str(self.root), report.sections_for(cameras, cals, thresholds, images),
-                                   thresholds, comparison, m.source)
+                                   thresholds, comparison, m.source, thresholds_saved=self.model.thresholds_saved)
 
         def done(out):
             self._set_message(f"Report written to {out}", "ok")
@@ -519,8 +495,7 @@ class CalibrationPanel(QWidget):
     def _job_ended(self, slot, bridge, on_done, value, error: str = "", details: str = "", cancelled: str = ""):
         if self._jobs.get(slot) is bridge:
             del self._jobs[slot]
-        if slot == "resolve":
-            self._resolving = None
+        nxt = self.model.resolve_ended(None) if slot == "resolve" and (error or cancelled) else None
         self._update_buttons()
         if error:
             self.progress.setFormat("failed")
@@ -541,8 +516,8 @@ class CalibrationPanel(QWidget):
                 import traceback
 
                 self._fail(f"{bridge.job.name}: could not show the result ({exc})", traceback.format_exc())
-        if slot == "resolve" and "resolve" not in self._jobs:
-            self._next_resolve()
+        if nxt is not None and not cancelled:
+            self.resolve(nxt)
         if slot == "io" and "io" not in self._jobs and self._frame_next is not None:
             camera, chart = self._frame_next
             self._frame_next = None
@@ -564,14 +539,14 @@ class CalibrationPanel(QWidget):
             self._update_buttons()
         for bridge in list(self._jobs.values()):
             bridge.job.cancel()
-        self._again.clear()
+        self.model.cancel_queued()
         if self._jobs:
             self.progress.setFormat("cancelling…")
 
     def _set_message(self, html: str, kind: str = "info") -> None:
-        colours = {"info": "#bbbbbb", "ok": "#5fd08a", "warn": "#f0b54a", "error": "#ff7070"}
         self.banner.setVisible(bool(html))
-        self.banner.setText(f"<span style='color:{colours[kind]}'>{html}</span>")
+        self.banner.setStyleSheet(BANNER_STYLES[kind])
+        self.banner.setText(html)
         self.message = html
 
     def _fail(self, message: str, details: str = "") -> None:

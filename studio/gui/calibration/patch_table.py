@@ -15,6 +15,7 @@ from PySide6.QtGui import QAction, QBrush, QColor, QKeySequence
 from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QHBoxLayout, QHeaderView, QLabel,
                                QLineEdit, QMenu, QTableView, QVBoxLayout, QWidget)
 
+from studio.app.review import TOGGLEABLE
 from studio.calibration.result import CameraCalibration, relative_error
 from studio.gui.calibration.style import FLAG_COLOURS
 
@@ -23,7 +24,6 @@ COLUMNS = ("Use", "Chart", "Patch", "Held-out ΔE₀₀", "ΔE₀₀", "Held-out
            "Observed RGB", "Predicted RGB", "Residual RGB")
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 FILTERS = ("all patches", "used", "outliers", "excluded", "left out (saturated/dark)")
-TOGGLEABLE = ("ok", "outlier", "excluded")
 _ROOT = QModelIndex()
 
 
@@ -192,7 +192,11 @@ class PatchTableView(QWidget):
         self.view.setAlternatingRowColors(True)
         self.view.verticalHeader().setVisible(False)
         self.view.verticalHeader().setDefaultSectionSize(22)
-        self.view.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        # widths from the header and the first rows, once per calibration: ResizeToContents measures
+        # every cell on every layout pass (0.8 s on the GUI thread for 164 patches)
+        self.view.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Interactive)
+        self.view.horizontalHeader().setResizeContentsPrecision(24)
+        self._sized = False
         self.view.setContextMenuPolicy(Qt.ContextMenuPolicy.CustomContextMenu)
         self.view.customContextMenuRequested.connect(self._menu)
         self.view.selectionModel().selectionChanged.connect(self._selection)
@@ -224,7 +228,17 @@ class PatchTableView(QWidget):
         lay.addWidget(self.view, 1)
 
     def set_calibration(self, cal, outliers: set[int], pending: set[str]) -> None:
+        previous = self.model.cal
         self.model.set_calibration(cal, outliers, pending)
+        if cal is not None and (previous is None or previous.camera != cal.camera):
+            # worst first, by the metric that judges this camera (ΔE only on clear cameras)
+            from studio.calibration.review import judged_by_de
+
+            key = "Held-out ΔE₀₀" if judged_by_de(cal) else "Held-out rel. err"
+            self.view.sortByColumn(COLUMNS.index(key), Qt.SortOrder.DescendingOrder)
+        if cal is not None and not self._sized:
+            self.view.resizeColumnsToContents()
+            self._sized = True
         self._filter()
 
     def _filter(self) -> None:

@@ -20,7 +20,7 @@ from PySide6.QtCore import QBuffer, QByteArray, QIODevice
 
 from studio import __version__
 from studio.calibration.result import CameraCalibration, Thresholds
-from studio.gui.calibration.checks import CHECKS, CameraChecks, camera_checks
+from studio.calibration.review import CHECKS, CameraChecks, camera_checks
 from studio.gui.calibration.stats_view import detections_text, format_value, label
 from studio.gui.calibration.style import BADGE_COLOURS, CHANNELS
 from studio.session.atomic import write_text_atomic
@@ -63,7 +63,7 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
     camera → images)``, each a caption → PNG dictionary.
     """
     from studio.gui.calibration.chart_view import ChartView
-    from studio.gui.calibration.checks import outlier_indices
+    from studio.calibration.review import outlier_indices
     from studio.gui.calibration.residual_plot import ResidualPlot
     from studio.gui.calibration.response_plot import ResponsePlot
     from studio.gui.calibration.tone_plot import TonePlot
@@ -126,19 +126,20 @@ def _img(caption: str, png: bytes) -> str:
             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
 
 
-def _thresholds_table(t: Thresholds) -> str:
+def _thresholds_table(t: Thresholds, saved: bool = False) -> str:
     def limit(key: str, value: float) -> str:
         _, unit, scale, _ = CHECKS[key]
         return f"≤ {value * scale:.2f}{' ' + unit if unit else ''}"
 
     rows = "".join(f"<tr><td>{html.escape(CHECKS[k][0])}</td><td>{limit(k, getattr(t, k)[0])}</td>"
-                   f"<td>{limit(k, getattr(t, k)[1])}</td></tr>"
-                   for k in ("heldout_median_de", "heldout_p95_de", "tone_rms", "response_uncertainty"))
-    from studio.gui.calibration.style import OUTLIER_SHARE
-
-    rows += (f"<tr><td>Outliers (share of used patches with held-out ΔE₀₀ &gt; {t.outlier_de:g})</td>"
-             f"<td>≤ {OUTLIER_SHARE[0] * 100:g} %</td><td>≤ {OUTLIER_SHARE[1] * 100:g} %</td></tr>")
-    return f"<table><tr><th>check</th><th>pass</th><th>warn</th></tr>{rows}</table><p>Above warn: fail.</p>"
+                   f"<td>{limit(k, getattr(t, k)[1])}</td></tr>" for k in CHECKS)
+    rows += (f"<tr><td>an outlier is a used patch with held-out relative error &gt; {t.outlier_rel * 100:g} %"
+             f" or, on a clear camera, held-out ΔE₀₀ &gt; {t.outlier_de:g}</td><td colspan=2></td></tr>")
+    where = ("saved in the session" if saved else "<b>not saved in the session</b>: the studio's defaults "
+             "or the reviewer's unsaved edits")
+    return (f"<p>These thresholds are {where}. ΔE₀₀ is judged on clear cameras only (a filtered camera is "
+            f"not colourimetric; its values are shown in brackets).</p>"
+            f"<table><tr><th>check</th><th>pass</th><th>warn</th></tr>{rows}</table><p>Above warn: fail.</p>")
 
 
 def _summary_table(sections: list[CameraSection]) -> str:
@@ -195,7 +196,7 @@ figcaption{font-size:90%;color:#555}section{border-top:2px solid #ddd;margin-top
 
 
 def build_report(session_name: str, session_path: str, sections: list[CameraSection], thresholds: Thresholds,
-                 comparison: dict[str, bytes], source: dict | None = None) -> str:
+                 comparison: dict[str, bytes], source: dict | None = None, thresholds_saved: bool = False) -> str:
     """The report's HTML."""
     now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     calibrated = [s for s in sections if s.cal is not None]
@@ -205,7 +206,7 @@ def build_report(session_name: str, session_path: str, sections: list[CameraSect
              f"<p>Session <code>{html.escape(session_path)}</code>; {len(calibrated)} of {len(sections)} cameras "
              f"calibrated. Report generated {now} by six-primary studio {html.escape(__version__)}"
              + (f"; session source: <code>{html.escape(json.dumps(source))}</code>" if source else "") + ".</p>",
-             "<h2>Summary</h2>", _summary_table(sections), "<h2>Thresholds used</h2>", _thresholds_table(thresholds)]
+             "<h2>Summary</h2>", _summary_table(sections), "<h2>Thresholds used</h2>", _thresholds_table(thresholds, thresholds_saved)]
     if comparison:
         parts.append("<h2>Responses compared across cameras</h2>")
         parts.extend(_img(c, png) for c, png in comparison.items())
@@ -216,7 +217,7 @@ def build_report(session_name: str, session_path: str, sections: list[CameraSect
 
 def export_report(path: str | Path, session_name: str, session_path: str, cameras: list[tuple[str, str]],
                   cals: dict[str, CameraCalibration], thresholds: Thresholds, filters: dict[str, str | None],
-                  source: dict | None = None) -> Path:
+                  source: dict | None = None, thresholds_saved: bool = False) -> Path:
     """Render and write the report in one go (scripts; the panel drives :func:`render_images`
     step by step instead and writes in the engine). Returns the written path."""
     gen = render_images(cals, thresholds, filters)
@@ -227,5 +228,5 @@ def export_report(path: str | Path, session_name: str, session_path: str, camera
             comparison, images = stop.value
             break
     text = build_report(session_name, session_path, sections_for(cameras, cals, thresholds, images), thresholds,
-                        comparison, source)
+                        comparison, source, thresholds_saved)
     return write_text_atomic(path, text)

@@ -13,6 +13,7 @@ import numpy as np
 import pyqtgraph as pg
 
 from studio.calibration.result import CameraCalibration, Thresholds
+from studio.calibration.review import patch_grade
 from studio.gui.calibration.style import BACKGROUND, BADGE_COLOURS, CHANNEL_COLOURS, CHANNELS
 
 
@@ -50,20 +51,22 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
             return
         p = cal.patches
         used = p.used
-        fitted, held = p.delta_e[used], p.heldout_delta_e[used]
-        top = max(thresholds.outlier_de * 1.2, float(np.nanmax(held)) * 1.05)
+        grade = patch_grade(cal, thresholds)   # ΔE on clear cameras, relative error on filtered ones
+        fitted, held = grade.fitted[used] * grade.scale, grade.values[used] * grade.scale
+        top = max(grade.fail_at * grade.scale * 1.2, float(np.nanmax(held)) * 1.05)
         edges = np.linspace(0, top, 31)
         for name, values, colour in (("fitted", fitted, "#8fb8ff"), ("held-out", held, "#ffb347")):
             counts, _ = np.histogram(np.clip(values, 0, top), edges)
             self.counts[name] = counts
             brush = pg.mkBrush(pg.mkColor(colour).red(), pg.mkColor(colour).green(), pg.mkColor(colour).blue(), 70)
             self.de_plot.plot(edges, counts, stepMode="center", fillLevel=0, brush=brush,
-                              pen=pg.mkPen(colour, width=1.5), name=f"{name} (median {np.median(values):.2f})")
-        for x, colour, label in ((thresholds.heldout_median_de[0], BADGE_COLOURS["pass"], "pass"),
-                                 (thresholds.outlier_de, BADGE_COLOURS["fail"], "outlier")):
+                              pen=pg.mkPen(colour, width=1.5), name=f"{name} (median {np.median(values):.2f}{grade.unit})")
+        for x, colour, label in ((grade.pass_max * grade.scale, BADGE_COLOURS["pass"], "pass"),
+                                 (grade.fail_at * grade.scale, BADGE_COLOURS["fail"], "outlier")):
             self.de_plot.addItem(pg.InfiniteLine(x, angle=90, label=label, labelOpts={"position": 0.9, "color": colour},
                                                  pen=pg.mkPen(colour, width=1.5, style=pg.QtCore.Qt.PenStyle.DashLine)))
-        self.de_plot.setTitle(f"ΔE₀₀ of the {int(used.sum())} used patches", size="9pt")
+        judged = "" if grade.name == "ΔE₀₀" else " (filtered camera: not judged by ΔE)"
+        self.de_plot.setTitle(f"held-out {grade.name} of the {int(used.sum())} used patches{judged}", size="9pt")
 
         z = normalised_residuals(cal)
         bias = p.residual[used].mean(axis=0)

@@ -14,22 +14,11 @@ from PySide6.QtGui import QColor
 from studio.gui.inspector.map_view import display_rgb
 
 BADGE_COLOURS = {"pass": "#2e9d57", "warn": "#d99a1e", "fail": "#d64541", "none": "#6b6b6b"}
-BADGE_ORDER = ("pass", "warn", "fail")
 CHANNEL_COLOURS = ("#ff5a5a", "#4fd26b", "#5a8cff")
 CHANNELS = ("R", "G", "B")
 FLAG_COLOURS = {"ok": None, "outlier": "#d64541", "excluded": "#808080", "saturated": "#b07cff",
                 "dark": "#4a4a8a"}
 BACKGROUND = "#1e1e1e"
-#: share of used patches flagged as outliers: pass ≤ 3 % (mrcal's advice), warn ≤ 10 %, else fail
-OUTLIER_SHARE = (0.03, 0.10)
-
-
-def worst(badges) -> str:
-    """The worst of some badges (``none`` when there are none)."""
-    present = [b for b in badges if b in BADGE_ORDER]
-    return max(present, key=BADGE_ORDER.index) if present else "none"
-
-
 def badge_colour(badge: str) -> QColor:
     return QColor(BADGE_COLOURS.get(badge, BADGE_COLOURS["none"]))
 

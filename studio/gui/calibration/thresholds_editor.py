@@ -6,7 +6,7 @@ from PySide6.QtCore import Signal
 from PySide6.QtWidgets import QDoubleSpinBox, QGridLayout, QGroupBox, QLabel, QPushButton
 
 from studio.calibration.result import Thresholds
-from studio.gui.calibration.checks import CHECKS
+from studio.calibration.review import CHECKS
 
 #: editable pass/warn pairs (key of Thresholds) with their step in display units
 PAIRS = ("heldout_median_de", "heldout_p95_de", "heldout_rel_median", "heldout_rel_p95", "tone_rms",

@@ -1,7 +1,8 @@
-"""The calibration panel's engine steps: plain ``fn(ctx, ...)`` functions, no Qt.
+"""The calibration review's engine steps: plain ``fn(ctx, ...)`` functions, no Qt.
 
-They run on the engine's worker threads (see :mod:`studio.engine.jobs`), so the panel never reads
-a video, re-fits a response or writes a file on the GUI thread.
+They run on the engine's worker threads (see :mod:`studio.engine.jobs`), so the review panel never
+reads a video, re-fits a response or writes a file on the GUI thread; the CLI can call them
+directly. The state they act on is :class:`studio.app.review.ReviewModel`'s.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ class LoadedSession:
     cals: dict[str, CameraCalibration]
     errors: dict[str, str]                           # camera → why its file could not be read
     thresholds: Thresholds
+    thresholds_saved: bool = False
     threshold_error: str = ""
     corners: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     corner_error: str = ""
@@ -58,12 +60,19 @@ def load_session(ctx, path: str | Path) -> LoadedSession:
     out = LoadedSession(session.root, session, cals, errors, Thresholds())
     try:
         out.thresholds = store.load_thresholds(session)
+        out.thresholds_saved = session.path(f"{store.FOLDER}/thresholds.json").exists()
     except (ValueError, OSError) as exc:
         out.threshold_error = f"{exc} (using the default thresholds)"
     try:
         out.corners = store.manual_corners(session)
     except (ValueError, OSError) as exc:
         out.corner_error = str(exc)
+    # the charts' reference layouts (colour-science data, ≈2 s to import) are read here, off the
+    # GUI thread; the views then find them cached
+    from studio.core.charts import CHART_NAMES, chart
+
+    for name in {c.chart for c in session.manifest.calibration.charts} & set(CHART_NAMES):
+        chart(name)
     return out
 
 

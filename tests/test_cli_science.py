@@ -41,7 +41,9 @@ def test_chromophores_on_a_texture_pair_from_disk(tmp_path):
 
 def test_chromophores_delta_on_the_sample(tmp_path):
     out = studio("chromophores", "--sample", "--mode", "delta", "--out", tmp_path, "--format", "exr", "--quiet")
-    assert "delta_hemoglobin.exr" in {p.split("/")[-1] for p in json.loads(out.stdout)["written"]}
+    summary = json.loads(out.stdout)
+    assert "delta_hemoglobin.exr" in {p.split("/")[-1] for p in summary["written"]}
+    assert summary["mode"] == "delta" and summary["delta_hemoglobin"]["p95"] > 0   # not "temporal"
     from studio.synth.skin_maps import make_skin_maps
 
     delta = read_image(tmp_path / "delta_hemoglobin.exr").pixels[..., 0]

@@ -25,7 +25,7 @@ def register(sub) -> None:
     p.add_argument("filtered", nargs="?", help="filtered camera texture, same UV layout")
     p.add_argument("--sample", action="store_true", help="use the built-in sample texture pair")
     p.add_argument("--out", required=True, type=Path, help="folder for the maps")
-    p.add_argument("--mode", choices=["six", "three", "temporal", "delta"], default="six",
+    p.add_argument("--mode", choices=["six", "three", "temporal", "delta"], default="six",  # studio.app.inspector.MODES
                    help="six (default), three (RGB, no specular), temporal (melanin from the "
                         "reference), delta (temporal maps + Δ-hemoglobin against the reference)")
     p.add_argument("--reference", nargs=2, metavar=("CLEAR", "FILTERED"),
@@ -39,6 +39,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from studio.app.inspector import invert_mode, mode as get_mode, saturation_limit
     from studio.cli.progress import run_with_progress
     from studio.core.chromophores import DEFAULT_NOISE
     from studio.core.images import ImageError, read_texture_pair
@@ -71,24 +72,21 @@ def run(args) -> int:
                 sat = min(sat, sat_r)
         except ImageError as exc:
             raise CliError(str(exc)) from None
-    saturation = None if sat == float("inf") else sat * 0.999
+    saturation = saturation_limit(sat)
     mode = args.mode
-    if mode in ("temporal", "delta") and reference is None:
+    if get_mode(mode).needs_reference and reference is None:
         raise CliError(f"--mode {mode} needs --reference CLEAR FILTERED")
-    if mode == "six" or mode == "three":
-        result = run_with_progress(steps.run_inversion, frame, model, mode, None, noise, saturation,
+    try:
+        result = run_with_progress(invert_mode, frame, model, mode, reference, noise, saturation,
                                    desc=f"{mode} inversion", quiet=args.quiet)
-    else:
-        result = run_with_progress(steps.run_delta, frame, reference, model, noise, saturation,
-                                   desc="temporal inversion", quiet=args.quiet)
-        if mode == "temporal":
-            result.delta_hemoglobin = None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     prov = {"inputs": "built-in sample" if args.sample else [str(args.clear), str(args.filtered)],
             "reference": [str(p) for p in args.reference] if args.reference else None,
             "model": model.to_dict()}
     paths = run_with_progress(steps.export_maps, result, args.out, formats, prov, desc="writing maps",
                               quiet=True)
-    summary = result.maps.summary()
+    summary = dict(result.summary)
     summary["written"] = [str(p) for p in paths]
     json.dump(summary, sys.stdout, indent=1)
     print()

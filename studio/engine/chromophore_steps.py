@@ -33,6 +33,7 @@ class ChromophoreResult:
     reference: ChromophoreMaps | None = None
     delta_hemoglobin: np.ndarray | None = None
     summary: dict | None = None
+    mode: str = ""     # the mode asked for (six, three, temporal, delta); maps.mode is the solver's
 
     @property
     def relative_change(self) -> np.ndarray | None:
@@ -45,8 +46,17 @@ class ChromophoreResult:
             return self.maps.hemoglobin / self.reference.hemoglobin - 1.0
 
     def __post_init__(self) -> None:
+        self.mode = self.mode or ("delta" if self.delta_hemoglobin is not None else self.maps.mode)
         if self.summary is None:
             self.summary = self.maps.summary()
+            self.summary["mode"] = self.mode
+            if self.delta_hemoglobin is not None:
+                for name, values in (("delta_hemoglobin", self.delta_hemoglobin),
+                                     ("relative_change", self.relative_change)):
+                    v = values[np.isfinite(values)]
+                    if v.size:
+                        self.summary[name] = {"median": float(np.median(v)), "p5": float(np.percentile(v, 5)),
+                                              "p95": float(np.percentile(v, 95))}
 
 
 def prepare_model(ctx, model: SixPrimaryModel) -> SixPrimaryModel:

@@ -173,3 +173,39 @@ def test_temporal_mode_without_reference_is_refused(inspector, qtbot):
     with qtbot.waitSignal(inspector.step_failed, timeout=5000) as sig:
         inspector.run("temporal")
     assert "reference" in sig.args[0]
+
+
+def test_each_map_keeps_its_own_range_and_colormap_and_rgb_tabs_leave_auto_alone(inspector, qtbot):
+    from PySide6.QtGui import QCursor
+
+    _load_sample(inspector, qtbot, 128)
+    _run(inspector, qtbot, "six")
+    view = inspector.view
+    inspector.show_map("hemoglobin")
+    view.auto.setChecked(False)
+    view.lo.setValue(0.5)
+    view.hi.setValue(1.5)
+    view.cmap.setCurrentText("turbo")
+    inspector.show_map("melanin")                   # the manual range and colormap stay with hemoglobin
+    assert view.auto.isChecked() and view.cmap.currentText() == "cividis"
+    assert view.levels() != pytest.approx((0.5, 1.5))
+    # the pointer over the image while an RGB tab is shown must not switch auto range off
+    QCursor.setPos(view.graphics.mapToGlobal(view.graphics.rect().center()))
+    inspector.show_map("clear")
+    inspector.show_map("melanin")
+    assert view.auto.isChecked()
+    inspector.show_map("hemoglobin")
+    assert not view.auto.isChecked() and view.cmap.currentText() == "turbo"
+    assert view.levels() == pytest.approx((0.5, 1.5))
+
+
+def test_the_probe_shows_the_new_run_not_the_previous_mode(inspector, qtbot):
+    _load_sample(inspector, qtbot, 128)
+    _run(inspector, qtbot, "delta")
+    inspector.probe(60, 40)
+    assert "%" in inspector.probe_widget.labels["delta"].text()
+    assert "(delta mode)" in inspector.probe_widget.labels["status"].text()   # not "temporal"
+    result = _run(inspector, qtbot, "three")
+    labels = inspector.probe_widget.labels
+    assert "(three mode)" in labels["status"].text() and "no reference" in labels["delta"].text()
+    assert labels["hemoglobin"].text().startswith(f"{result.maps.hemoglobin[60, 40] * 100:.3f}")

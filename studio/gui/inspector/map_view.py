@@ -98,41 +98,59 @@ class MapView(QWidget):
         lay.addWidget(self.graphics, 1)
         self.hist.sigLevelsChanged.connect(self._levels_from_hist)
         self._updating = False
+        #: per map: {"auto": bool, "levels": (lo, hi), "cmap": name} — a range or colormap chosen
+        #: on one map stays with it and never leaks to the others
+        self.view_state: dict[str, dict] = {}
+        self.cmap.currentTextChanged.connect(self._remember)
+        self.auto.toggled.connect(lambda _on: self._remember())
 
     # -- data --------------------------------------------------------------------------------
     def show_map(self, name: str, data: np.ndarray) -> None:
         """Display a map (H, W) or an RGB texture (H, W, 3) in linear units."""
         first = self.data is None or self.data.shape[:2] != data.shape[:2]
+        self._remember()
         self.name = name
         cmap, symmetric, scale, unit = MAP_STYLE.get(name, ("viridis", False, 1.0, ""))
         self.scale = scale
-        if data.ndim == 3:
-            self.data = data
-            self.image.setImage(display_rgb(data[..., :3]), autoLevels=False, levels=(0, 1))
-            self.hist.hide()
-            self.unit.setText(unit)
-            for w in (self.cmap, self.auto, self.lo, self.hi):
-                w.setEnabled(False)
-        else:
-            self.data = np.multiply(data, scale, dtype=np.float32)   # one pass, no temporary
+        self._updating = True     # nothing below is the user's doing
+        try:
+            if data.ndim == 3:
+                self.data = data
+                rgb = data if data.dtype == np.uint8 else display_rgb(data[..., :3])
+                self.image.setImage(rgb, autoLevels=False, levels=(0, 255) if rgb.dtype == np.uint8 else (0, 1))
+                self.hist.hide()
+                self.unit.setText(unit)
+                for w in (self.cmap, self.auto, self.lo, self.hi):
+                    w.setEnabled(False)
+                if first:
+                    self._frame(data)
+                return
+            self.data = data if scale == 1.0 and data.dtype == np.float32 else np.multiply(data, scale, dtype=np.float32)
+            state = self.view_state.get(name, {"auto": True, "cmap": cmap})
             self.hist.show()
             for w in (self.cmap, self.auto):
                 w.setEnabled(True)
             self.unit.setText(unit)
-            self._updating = True
-            self.cmap.setCurrentText(cmap)
-            self._updating = False
+            self.cmap.setCurrentText(state["cmap"])
+            self.auto.setChecked(state["auto"])
+            for box in (self.lo, self.hi):
+                box.setEnabled(not state["auto"])
             self.image.setImage(self.data, autoLevels=False)
-            self._apply_cmap(cmap)
-            if self.auto.isChecked():
-                self.set_levels(*self.auto_levels(symmetric))
-            else:
-                self._manual_levels()
+            self.hist.gradient.setColorMap(pg.colormap.get(state["cmap"]))
+            lo_hi = self.auto_levels(symmetric) if state["auto"] or "levels" not in state else state["levels"]
+        finally:
+            self._updating = False
+        self.set_levels(*lo_hi)
+        self._remember()
         if first:
-            h, w = data.shape[:2]
-            self.view.setRange(xRange=(0, w), yRange=(0, h), padding=0.02)
-            self.roi.setPos([w * 0.35, h * 0.45])
-            self.roi.setSize([w * 0.12, h * 0.12])
+            self._frame(data)
+
+    def _frame(self, data) -> None:
+        """Fit the view to a map of a new size and place the ROI in it."""
+        h, w = data.shape[:2]
+        self.view.setRange(xRange=(0, w), yRange=(0, h), padding=0.02)
+        self.roi.setPos([w * 0.35, h * 0.45])
+        self.roi.setSize([w * 0.12, h * 0.12])
 
     def auto_levels(self, symmetric: bool = False) -> tuple[float, float]:
         """1st-99th percentile of finite values (symmetric about 0 for difference maps)."""
@@ -162,12 +180,22 @@ class MapView(QWidget):
     def levels(self) -> tuple[float, float]:
         return tuple(self.hist.getLevels())
 
+    def _remember(self, *_args) -> None:
+        """Keep the shown map's colormap, auto flag and levels (its own, for when it is shown again)."""
+        if self._updating or not self.name or self.data is None or self.data.ndim == 3:
+            return
+        self.view_state[self.name] = {"auto": self.auto.isChecked(), "cmap": self.cmap.currentText(),
+                                      "levels": tuple(float(v) for v in self.hist.getLevels())}
+
     def _apply_cmap(self, name: str) -> None:
         if self._updating or self.data is None or self.data.ndim == 3:
             return
         self.hist.gradient.setColorMap(pg.colormap.get(name))
+        self._remember()
 
     def _auto_toggled(self, on: bool) -> None:
+        if self._updating:
+            return
         self.lo.setEnabled(not on)
         self.hi.setEnabled(not on)
         if on and self.data is not None and self.data.ndim == 2:
@@ -177,17 +205,19 @@ class MapView(QWidget):
         if self._updating or self.auto.isChecked():
             return
         self.hist.setLevels(self.lo.value(), self.hi.value())
+        self._remember()
 
     def _levels_from_hist(self) -> None:
-        if self._updating:
+        if self._updating or self.data is None or self.data.ndim == 3:
             return
         lo, hi = self.hist.getLevels()
         self._updating = True
         self.lo.setValue(lo)
         self.hi.setValue(hi)
         self._updating = False
-        if self.auto.isChecked() and self.graphics.underMouse():
-            self.auto.setChecked(False)  # the user dragged the levels: keep them
+        if self.auto.isChecked() and self.hist.isUnderMouse():
+            self.auto.setChecked(False)  # the user dragged the histogram's levels: keep them
+        self._remember()
 
     # -- probe and ROI -----------------------------------------------------------------------
     def texel_at(self, scene_pos: QPointF) -> tuple[int, int] | None:

@@ -18,6 +18,7 @@ from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QGroupBox
                                QLabel, QMessageBox, QProgressBar, QPushButton, QSplitter, QTabBar,
                                QVBoxLayout, QWidget)
 
+from studio.app.inspector import MODES, invert_mode, saturation_limit
 from studio.core.chromophores import DEFAULT_NOISE
 from studio.core.primaries import SixPrimaryModel
 from studio.engine import chromophore_steps as steps
@@ -25,8 +26,6 @@ from studio.gui.inspector.map_view import MAP_STYLE, MapView
 from studio.gui.inspector.probe import ProbeWidget
 from studio.gui.inspector.roi_stats import RoiTable, roi_statistics
 
-MODES = [("six", "Six primaries (RGB + filtered)"), ("three", "Three (RGB only, no specular)"),
-         ("temporal", "Temporal (melanin from reference)"), ("delta", "Δ hemoglobin vs reference")]
 TABS = [("hemoglobin", "Hemoglobin"), ("melanin", "Melanin"), ("specular", "Specular"),
         ("diffuse", "Diffuse"), ("residual", "Residual"), ("uncertainty", "Uncertainty"),
         ("delta_hemoglobin", "Δ Hemoglobin"), ("relative_change", "Change %"), ("clear", "Clear RGB"),
@@ -52,6 +51,7 @@ class InspectorPanel(QWidget):
         self.result: steps.ChromophoreResult | None = None
         self.source = ""
         self._job = None
+        self._probed: tuple[int, int] | None = None
         self._build()
 
     # -- layout ------------------------------------------------------------------------------
@@ -65,8 +65,8 @@ class InspectorPanel(QWidget):
         self.model_button = QPushButton("Camera pair…")
         self.model_button.clicked.connect(self._model_dialog)
         self.mode = QComboBox()
-        for key, label in MODES:
-            self.mode.addItem(label, key)
+        for m in MODES.values():
+            self.mode.addItem(m.label, m.key)
         self.ref_button = QPushButton("Reference…")
         self.ref_button.setToolTip("Open the reference frame's texture pair (temporal and Δ modes)")
         self.ref_button.clicked.connect(self._open_reference_dialog)
@@ -171,7 +171,7 @@ class InspectorPanel(QWidget):
         self.reference_pixels = sample.frames["neutral"]
         self.saturation = 0.999
         self.source = "built-in sample (flushed frame; reference: neutral)"
-        self.mode.setCurrentIndex([k for k, _ in MODES].index("delta"))
+        self.mode.setCurrentIndex(list(MODES).index("delta"))
         self._texture_ready()
 
     def open_pair(self, clear: str | Path, filtered: str | Path, reference: bool = False) -> None:
@@ -187,7 +187,7 @@ class InspectorPanel(QWidget):
                 self.summary.setText(f"Reference frame: {Path(clear).name} + {Path(filtered).name}")
             else:
                 self.pixels = pixels
-                self.saturation = None if sat == float("inf") else sat * 0.999
+                self.saturation = saturation_limit(sat)
                 self.source = f"{Path(clear).name} + {Path(filtered).name}"
                 self._texture_ready()
 
@@ -195,6 +195,7 @@ class InspectorPanel(QWidget):
 
     def _texture_ready(self) -> None:
         self.result = None
+        self._reprobe()
         self.export_button.setEnabled(False)
         h, w = self.pixels.shape[:2]
         self.source_label.setText(f"{self.source}: {w}×{h} texels")
@@ -219,24 +220,13 @@ class InspectorPanel(QWidget):
             self._fail("load a texture pair (or the sample) first")
             return
         mode = mode or self.mode.currentData()
-        if mode in ("temporal", "delta") and self.reference_pixels is None:
+        if MODES[mode].needs_reference and self.reference_pixels is None:
             self._fail(f"{mode} mode needs a reference frame: open one with “Reference…”")
             return
         if self.model is None:
             self.model = SixPrimaryModel.from_library()
-        noise = self.noise.value()
-        if mode in ("six", "three"):
-            self._submit(steps.run_inversion, self.pixels, self.model, mode, None, noise, self.saturation,
-                         name=f"{mode} inversion", on_done=self._result_ready)
-        else:
-            def job(ctx, *a):
-                result = steps.run_delta(ctx, *a)
-                if mode == "temporal":
-                    result.delta_hemoglobin = None
-                return result
-
-            self._submit(job, self.pixels, self.reference_pixels, self.model, noise, self.saturation,
-                         name=f"{mode} inversion", on_done=self._result_ready)
+        self._submit(invert_mode, self.pixels, self.model, mode, self.reference_pixels, self.noise.value(),
+                     self.saturation, name=f"{mode} inversion", on_done=self._result_ready)
 
     def cancel(self) -> None:
         if self._job is not None:
@@ -250,7 +240,7 @@ class InspectorPanel(QWidget):
         s = result.summary
         counts = ", ".join(f"{k}: {v:,}" for k, v in s["status"].items())
         hb = s.get("hemoglobin", {})
-        text = (f"<b>{m.mode}</b> inversion of {m.status.size:,} texels in {m.seconds:.2f} s "
+        text = (f"<b>{MODES[result.mode].label}</b>: inversion of {m.status.size:,} texels in {m.seconds:.2f} s "
                 f"({m.status.size / max(m.seconds, 1e-9) / 1e6:.1f} Mtexel/s).<br>{counts}.")
         if hb:
             text += f"<br>Hemoglobin median {hb['median'] * 100:.3f} % (5–95 %: {hb['p5'] * 100:.3f}–{hb['p95'] * 100:.3f})."
@@ -260,7 +250,16 @@ class InspectorPanel(QWidget):
         self.tabs.setCurrentIndex([k for k, _ in TABS].index(key))
         self._show_current()
         self._update_roi(*self.view.roi_slices())
+        self._reprobe()
         self.result_ready.emit(result)
+
+    def _reprobe(self) -> None:
+        """The probe shows the texel it showed, from the data now loaded (never a previous run's)."""
+        self.probe_widget.clear()
+        if self._probed is not None and self.pixels is not None:
+            row, col = self._probed
+            if row < self.pixels.shape[0] and col < self.pixels.shape[1]:
+                self.probe(row, col)
 
     # -- showing -----------------------------------------------------------------------------
     def _refresh_tabs(self) -> None:
@@ -302,6 +301,7 @@ class InspectorPanel(QWidget):
 
     def probe(self, row: int, col: int) -> dict:
         """Show texel (row, col) in the probe; returns what is shown."""
+        self._probed = (row, col)
         return self.probe_widget.show_texel(row, col, self.pixels, self.result, self.model)
 
     def _update_roi(self, rows, cols) -> None:

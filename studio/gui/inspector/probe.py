@@ -74,11 +74,11 @@ class ProbeWidget(QWidget):
         info.update(hemoglobin=hb, melanin=mel, hemoglobin_sigma=sh, diffuse=wd, specular=ws,
                     residual=res, status=status)
         self.labels["hemoglobin"].setText(_pct(hb, sh))
-        self.labels["melanin"].setText(_pct(mel, sm) + ("  (held from reference)" if m.mode == "temporal" else ""))
+        self.labels["melanin"].setText(_pct(mel, sm) + ("  (held from the reference)" if m.mode == "temporal" else ""))
         self.labels["diffuse"].setText(f"{wd:.4f}")
         self.labels["specular"].setText(f"{ws:.4f}")
         self.labels["residual"].setText(f"{res:.2e}")
-        self.labels["status"].setText(status + f"   ({m.mode} mode)")
+        self.labels["status"].setText(status + f"   ({getattr(result, 'mode', '') or m.mode} mode)")
         if result.delta_hemoglobin is not None:
             d = float(result.delta_hemoglobin[row, col])
             rel = float(result.relative_change[row, col])

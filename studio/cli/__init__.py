@@ -62,6 +62,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        # the reader went away (`studio rig status | head`): not an error of ours; silence the
+        # interpreter's flush of stdout at exit, which would raise again
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except CliError as exc:
         print(f"studio {args.command}: error: {exc}", file=sys.stderr)
         return 2

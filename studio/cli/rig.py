@@ -66,10 +66,14 @@ def register(sub) -> None:
     a.add_argument("sel", nargs="?", default="all")
     a.add_argument("--width", type=int, help="pulse width, ms (1-2000)")
     a.add_argument("--polarity", choices=["high", "low"], default="high")
-    a = acts.add_parser("take", help="start take = strobe on + record all; stop take")
+    a = acts.add_parser("take", help="start take = record all, lead-in, strobe on; stop take = strobe "
+                        "off, tail, record stop (studio.rig.takes)")
     a.add_argument("op", choices=["start", "stop"])
     a.add_argument("--name", default="")
     a.add_argument("--expression", default="")
+    a.add_argument("--preset", help="strobe preset of the rig config (default: its default preset)")
+    a.add_argument("--lead", type=float, default=None, help="s between record start and strobe start (default 0.4)")
+    a.add_argument("--tail", type=float, default=None, help="s between strobe stop and record stop (default 0.2)")
     a = acts.add_parser("watchdog", help="host watchdog timeout, ms (0 = off)")
     a.add_argument("ms", type=int)
     acts.add_parser("safe", help="safe state now: strobe off, safe lights, triggers released")
@@ -126,6 +130,11 @@ def run(args) -> int:
     client = RigClient(url, reply_timeout=args.timeout, watchdog_ms=None, safe_on_close=False,
                        heartbeat_s=5.0, log=args.log, expected_pins=cfg.expected_pins(),
                        backoff=(0.2, 0.2))
+    if url.startswith("sim://") and args.action not in ("hello", "status", "ping"):
+        print(f"studio rig: note: {url.split('?')[0]} is an emulator inside this command: what it sets is "
+              "gone when the command ends (a later `status` starts from power-on). For a rig that keeps "
+              "its state between commands run `studio rig emulate` (the real firmware) and use its port.",
+              file=sys.stderr)
     client.start()
     try:
         if not client.wait_ready(client.handshake_timeout + 2.0, first_attempt_only=True):
@@ -206,10 +215,19 @@ def _act(args, cfg, client, P) -> int:
             _print({"width_ms": [int(x) for x in r.fields["width_ms"].split(",")],
                     "active_low": P.mask_to_numbers(r.int("low"), P.N_CAMERAS)})
     elif act == "take":
-        take = (client.start_take if args.op == "start" else client.stop_take)(
-            args.name, args.expression)
-        _print({"take": args.op, "name": take.name, "expression": take.expression,
-                "strobe": take.strobe, "record": take.record})
+        from studio.rig.takes import LEAD_S, TAIL_S, ClientLink, TakeError, TakePlan, TakeRunner
+
+        preset = args.preset or cfg.default_preset
+        if preset not in cfg.presets:
+            raise CliError(f"no strobe preset {preset!r}; the config has: " + ", ".join(cfg.presets))
+        plan = TakePlan(args.name, args.expression, cfg.presets[preset].command(),
+                        LEAD_S if args.lead is None else args.lead, TAIL_S if args.tail is None else args.tail)
+        runner = TakeRunner(ClientLink(client))
+        try:
+            take = runner.start(plan) if args.op == "start" else runner.stop(plan)
+        except TakeError as exc:
+            raise CliError(str(exc)) from None
+        _print({"take": args.op, **take.fields()})
     elif act == "watchdog":
         r = client.call(P.wdog(args.ms))
         _print({"watchdog_ms": int(r.fields["wdog_ms"])})

@@ -41,7 +41,7 @@ import threading
 import time
 import weakref
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +52,7 @@ from studio.rig import protocol as P
 from studio.rig.riglog import RigLog
 
 __all__ = ["RigState", "RigError", "RigTimeout", "RigDisconnected", "RigCommandError",
-           "RigClient", "TakeRecord"]
+           "RigClient"]
 
 
 class RigState(str, enum.Enum):
@@ -98,17 +98,6 @@ class _Pending:
     attempts: int = 0
     sent_at: float = 0.0
     busy_deadline: float = 0.0  # REC/TRIG answered BUSY are retried (new id) until then
-
-
-@dataclass
-class TakeRecord:
-    """What a take start/stop did, with device times (µs) of the strobe start and trigger edges."""
-
-    name: str
-    expression: str
-    action: str
-    strobe: dict = field(default_factory=dict)
-    record: dict = field(default_factory=dict)
 
 
 _live_clients: "weakref.WeakSet[RigClient]" = weakref.WeakSet()
@@ -276,29 +265,10 @@ class RigClient:
     def read_status(self) -> P.RigStatus:
         return P.RigStatus.from_reply(self.call(P.status()))
 
-    # -- takes (blocking helpers for CLI/scripts; the GUI chains Futures instead) ----------
-    def start_take(self, name: str = "", expression: str = "") -> TakeRecord:
-        """Strobe on, then record all (the first recorded frames already see flashes)."""
-        strobe = self.call(P.strobe_start())
-        rec = self.call(P.rec_start("all"))
-        return self._take_logged("start", name, expression, strobe, rec)
-
-    def stop_take(self, name: str = "", expression: str = "") -> TakeRecord:
-        """Stop recording on all cameras, then stop the strobe."""
-        rec = self.call(P.rec_stop("all"))
-        strobe = self.call(P.strobe_stop())
-        return self._take_logged("stop", name, expression, strobe, rec)
-
-    def _take_logged(self, action: str, name: str, expression: str, strobe: P.Reply,
-                     rec: P.Reply) -> TakeRecord:
-        record = TakeRecord(name, expression, action, dict(strobe.fields), dict(rec.fields))
-        self._log("take", action=action, name=name, expression=expression,
-                  strobe=record.strobe, record=record.record)
-        return record
-
-    def note_take(self, action: str, name: str, expression: str, **extra: Any) -> None:
-        """Log a take boundary (the GUI's non-blocking take flow calls this)."""
-        self._log("take", action=action, name=name, expression=expression, **extra)
+    def log_record(self, kind: str, **fields: Any) -> dict:
+        """Write a record to the rig log (and ``line_logged``), e.g. a take boundary of
+        :class:`studio.rig.takes.TakeRunner`; returns it."""
+        return self._log(kind, **fields)
 
     # -- internals: thread ------------------------------------------------------------------
     def _poke(self) -> None:
@@ -331,11 +301,12 @@ class RigClient:
             if self.log is not None:
                 self.log.write("note", message=f"a subscriber failed: {type(exc).__name__}: {exc}")
 
-    def _log(self, kind: str, **fields: Any) -> None:
+    def _log(self, kind: str, **fields: Any) -> dict:
         record = {"t": time.time(), "kind": kind, **fields}
         if self.log is not None:
             record = self.log.write(kind, **fields)
         self._emit(self.line_logged, record)
+        return record
 
     def _run(self) -> None:
         delay = self.backoff[0]

@@ -15,6 +15,8 @@ from concurrent.futures import wait
 
 import pytest
 
+from studio.rig.takes import ClientLink, TakePlan, TakeRunner
+
 from studio.rig import protocol as P
 from studio.rig import sim
 from studio.rig.client import (RigClient, RigCommandError, RigDisconnected, RigError, RigState,
@@ -157,7 +159,7 @@ def test_unplug_mid_take_fails_clearly_and_recovers_with_the_real_state(sim_name
     dev = sim.device(sim_name, reset_on_unplug=reset_on_unplug)
     client = make(f"sim://{sim_name}", reply_timeout=0.1, attempts=2)
     client.call(P.light("all", True))
-    client.start_take("t7", "smile")
+    TakeRunner(ClientLink(client)).start(TakePlan("t7", "smile"))
     futures = []
     stop = threading.Event()
 
@@ -220,7 +222,7 @@ def test_close_sends_the_safe_state(sim_name):
     dev = sim.device(sim_name)
     client = make(f"sim://{sim_name}", safe_lights=[1, 2])
     client.call(P.light("all", True))
-    client.start_take("t1")
+    TakeRunner(ClientLink(client)).start(TakePlan("t1", lead_s=0.05))
     client.close()
     snap = dev.snapshot()
     assert snap["lights"] == 0b11 and not snap["strobe"] and snap["trig"] == 0

@@ -12,6 +12,8 @@ import statistics
 import time
 
 import pytest
+
+from studio.rig.takes import ClientLink, TakePlan, TakeRunner
 import serial
 
 from studio.rig import protocol as P
@@ -407,10 +409,11 @@ def test_client_round_trip_and_take_on_the_real_firmware(run_firmware, tmp_path)
         assert client.wait_ready(8), client.detail
         assert client.hello.fw == "1.0.0" and client.hello.board == "uno"
         rtts = sorted(client.ping() * 1000 for _ in range(200))
-        take = client.start_take("t001", "smile")
+        runner = TakeRunner(ClientLink(client))
+        take = runner.start(TakePlan("t001", "smile", P.strobe_cfg(29.97, 2000)))
         assert take.record["rec"] == "0xFF"
         time.sleep(0.5)
-        client.stop_take("t001", "smile")
+        runner.stop()
         st = client.read_status()
         assert not st.strobe_running and st.recording == 0 and st.wdog == "armed"
     median, p95, worst = rtts[100], rtts[190], rtts[-1]
@@ -437,7 +440,7 @@ def test_client_survives_the_emulator_dying_and_coming_back(run_firmware, tmp_pa
     try:
         assert client.wait_ready(8)
         client.call(P.light("all", True))
-        client.start_take("t2")
+        TakeRunner(ClientLink(client)).start(TakePlan("t2", lead_s=0.05))
         emu.stop()  # yank it mid-take
         deadline = time.monotonic() + 5
         while client.state.value not in ("fault", "absent") and time.monotonic() < deadline:

@@ -2,21 +2,29 @@
 
 The window owns one :class:`~studio.engine.Engine` (worker threads) behind an
 :class:`~studio.gui.bridge.EngineBridge`; panels submit their long work through
-``window.engine_bridge.submit`` and never block the GUI thread.
+``window.engine_bridge.submit`` and never block the GUI thread. It also owns the studio's context,
+``window.studio`` (:class:`studio.app.studio.StudioModel`): the open session every panel works in
+(File → New / Open / Open recent), which panels follow through its ``session_opened`` signal or an
+``open_session(path)`` method.
+
+Every panel sits in a scroll area, so the window fits a 1366×768 screen whatever a panel's own
+minimum size; View → a panel (Ctrl+1…) shows it and brings it to the front.
 """
 
 from __future__ import annotations
 
 from PySide6.QtCore import QByteArray, QSettings, Qt
-from PySide6.QtGui import QAction, QKeySequence
-from PySide6.QtWidgets import QDockWidget, QFileDialog, QLabel, QMainWindow, QMessageBox, QWidget
+from PySide6.QtGui import QAction, QGuiApplication, QKeySequence
+from PySide6.QtWidgets import (QDockWidget, QFileDialog, QFrame, QInputDialog, QLabel, QMainWindow, QMessageBox,
+                               QScrollArea, QWidget)
 
 from studio import __version__
+from studio.app.studio import StudioModel
 from studio.engine import Engine
 from studio.gui.bridge import EngineBridge
 from studio.gui.panels import PANELS, PanelSpec
 
-LAYOUT_VERSION = 1  # bump when panels change so a stale saved layout is ignored, not misapplied
+LAYOUT_VERSION = 2  # bump when panels change so a stale saved layout is ignored, not misapplied
 
 
 class MainWindow(QMainWindow):
@@ -26,22 +34,39 @@ class MainWindow(QMainWindow):
                  panels: list[PanelSpec] | None = None):
         super().__init__()
         self.setWindowTitle(f"Six-primary studio {__version__}")
-        self.resize(1500, 950)
+        screen = QGuiApplication.primaryScreen()
+        avail = screen.availableGeometry() if screen is not None else None
+        self.resize(min(1500, avail.width()) if avail else 1500, min(950, avail.height()) if avail else 950)
         self.settings = settings or QSettings("six-primary-studio", "studio")
         self.engine = engine or Engine(max_workers=2)
         self.engine_bridge = EngineBridge(self.engine, self)
+        recent = self.settings.value("sessions/recent") or []
+        self.studio = StudioModel([recent] if isinstance(recent, str) else list(recent))
+        self.studio.recent_changed.connect(self._recent_changed)
+        self._closing_confirmed = False
         self.panels: dict[str, QWidget] = {}
         self.docks: dict[str, QDockWidget] = {}
+        self.panel_actions: dict[str, QAction] = {}
         self.setDockNestingEnabled(True)
         # Panels are docks; the central area only holds a hint and collapses to nothing.
         hint = QLabel("")
         hint.setMaximumSize(0, 0)
         self.setCentralWidget(hint)
         file_menu = self.menuBar().addMenu("&File")
-        open_action = QAction("Open session…", self)
-        open_action.setShortcut(QKeySequence.StandardKey.Open)
-        open_action.triggered.connect(self._choose_session)
-        file_menu.addAction(open_action)
+        for text, key, slot in (("New session…", QKeySequence.StandardKey.New, self._new_session),
+                                ("Open session…", QKeySequence.StandardKey.Open, self._choose_session)):
+            action = QAction(text, self)
+            action.setShortcut(key)
+            action.setShortcutContext(Qt.ShortcutContext.ApplicationShortcut)
+            action.triggered.connect(slot)
+            file_menu.addAction(action)
+        self.recent_menu = file_menu.addMenu("Open recent")
+        self._recent_changed(self.studio.recent)
+        file_menu.addSeparator()
+        quit_action = QAction("Quit", self)
+        quit_action.setShortcut(QKeySequence.StandardKey.Quit)
+        quit_action.triggered.connect(self.close)
+        file_menu.addAction(quit_action)
         self.session_path = None
         self._view_menu = self.menuBar().addMenu("&View")
         specs = panels if panels is not None else PANELS
@@ -54,6 +79,9 @@ class MainWindow(QMainWindow):
                 self.docks[spec.tab_with].raise_()
 
         self._view_menu.addSeparator()
+        toggles = self._view_menu.addMenu("Show or hide")
+        for dock in self.docks.values():
+            toggles.addAction(dock.toggleViewAction())
         reset = QAction("Reset layout", self)
         reset.triggered.connect(self.reset_layout)
         self._view_menu.addAction(reset)
@@ -68,35 +96,45 @@ class MainWindow(QMainWindow):
 
     # -- panels --------------------------------------------------------------------------------
     def show_panel(self, key: str) -> None:
-        """Bring a panel's dock to the front (e.g. the tab of a tabbed dock)."""
+        """Show a panel's dock and bring it to the front (e.g. the tab of a tabbed dock) — never
+        hides it: View → panel and its shortcut mean "take me there"."""
         dock = self.docks[key]
         dock.show()
         dock.raise_()
+        self.panels[key].setFocus(Qt.FocusReason.ShortcutFocusReason)
 
     def _add_panel(self, spec: PanelSpec) -> None:
         widget = spec.build(self)
         dock = QDockWidget(spec.title, self)
         dock.setObjectName(f"dock-{spec.key}")
-        dock.setWidget(widget)
+        scroll = QScrollArea()           # a panel's minimum size never sets the window's
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QFrame.Shape.NoFrame)
+        scroll.setWidget(widget)
+        dock.setWidget(scroll)
         self.addDockWidget(spec.area, dock)
-        toggle = dock.toggleViewAction()
+        show = QAction(spec.title, self)
         if spec.shortcut:
-            toggle.setShortcut(QKeySequence(spec.shortcut))
-        self._view_menu.addAction(toggle)
+            show.setShortcut(QKeySequence(spec.shortcut))
+            show.setShortcutContext(Qt.ShortcutContext.ApplicationShortcut)
+        show.triggered.connect(lambda _=False, k=spec.key: self.show_panel(k))
+        self._view_menu.addAction(show)
+        self.panel_actions[spec.key] = show
         self.panels[spec.key] = widget
         self.docks[spec.key] = dock
 
     # -- sessions ------------------------------------------------------------------------------
     def open_session(self, path) -> bool:
-        """Open a capture session folder: validate it, then hand it to every panel that has an
-        ``open_session(path)`` (the calibration review, say). A session that does not validate
-        gets an error box naming its problems and changes nothing."""
+        """Open a capture session folder (or the ``session`` inside a ``studio synth`` folder):
+        validate it, make it the studio's context (``window.studio``), then hand it to every panel
+        that has an ``open_session(path)`` (the calibration review, say). A session that does not
+        validate gets an error box naming its problems and changes nothing."""
         from pathlib import Path
 
-        from studio.session import Session, SessionError
+        from studio.session import SessionError
 
         try:
-            session = Session.open(path, check_files=False)
+            session = self.studio.open(path)
         except (SessionError, FileNotFoundError, ValueError) as exc:
             self.show_error("Cannot open session", str(exc).splitlines()[0], str(exc))
             return False
@@ -113,6 +151,36 @@ class MainWindow(QMainWindow):
         folder = QFileDialog.getExistingDirectory(self, "Open session folder")
         if folder:
             self.open_session(folder)
+
+    def new_session(self, folder, name: str) -> bool:
+        """Create an empty session for this rig (the rig configuration's cameras and panels) in
+        ``folder`` and open it; takes recorded in the rig panel go into it."""
+        from studio.rig.config import RigConfigError, load_config
+
+        try:
+            session = self.studio.new(folder, name, load_config())
+        except (FileExistsError, ValueError, OSError, RigConfigError) as exc:
+            self.show_error("Cannot create session", str(exc).splitlines()[0], str(exc))
+            return False
+        return self.open_session(session.root)
+
+    def _new_session(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "New session: choose an empty folder")
+        if not folder:
+            return
+        from pathlib import Path
+
+        name, ok = QInputDialog.getText(self, "New session", "Session name:", text=Path(folder).name)
+        if ok and name:
+            self.new_session(folder, name)
+
+    def _recent_changed(self, recent: list) -> None:
+        self.settings.setValue("sessions/recent", list(recent))
+        self.recent_menu.clear()
+        for path in recent:
+            action = self.recent_menu.addAction(path)
+            action.triggered.connect(lambda _=False, p=path: self.open_session(p))
+        self.recent_menu.setEnabled(bool(recent))
 
     # -- layout --------------------------------------------------------------------------------
     def restore_layout(self) -> bool:
@@ -166,11 +234,36 @@ class MainWindow(QMainWindow):
         self.last_error = (title, message)
         return box
 
+    def _confirmed_close(self) -> None:
+        self._closing_confirmed = True
+        self.close()
+
     def _about(self) -> None:
         QMessageBox.about(self, "About", f"Six-primary facial capture studio {__version__}\n"
                           "Hemoglobin and melanin maps from six primaries (RGB + filtered RGB).")
 
+    def busy_reasons(self) -> list[str]:
+        """What closing now would interrupt (a take running, say), from every panel."""
+        out = []
+        for widget in self.panels.values():
+            reason = getattr(widget, "busy_reason", None)
+            if callable(reason) and reason():
+                out.append(reason())
+        return out
+
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt API)
+        reasons = self.busy_reasons()
+        if reasons and not self._closing_confirmed:
+            event.ignore()   # ask without blocking the event loop; close again on Yes
+            box = QMessageBox(QMessageBox.Icon.Warning, "Quit during a take?",
+                              "Quitting now would interrupt: " + "; ".join(reasons) + ". The rig is put in its "
+                              "safe state (strobe off, recording stopped).",
+                              QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.Cancel, self)
+            box.setDefaultButton(QMessageBox.StandardButton.Cancel)
+            box.finished.connect(lambda r: self._confirmed_close() if r == QMessageBox.StandardButton.Yes else None)
+            box.open()
+            self.close_confirmation = box
+            return
         self.save_layout()
         for widget in self.panels.values():
             close = getattr(widget, "shutdown", None)

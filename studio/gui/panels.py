@@ -35,7 +35,7 @@ PANELS: list[PanelSpec] = [
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+2"),
     PanelSpec("activity", "Activity", "studio.gui.activity:ActivityPanel",
               Qt.DockWidgetArea.BottomDockWidgetArea, "Ctrl+0"),
-    PanelSpec("rig", "Rig control", "studio.gui.rig_panel:RigPanel",
+    PanelSpec("rig", "Rig control", "studio.gui.rig.panel:RigPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+1", tab_with="inspector"),
     PanelSpec("calibration", "Calibration review", "studio.gui.calibration.panel:CalibrationPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+3", tab_with="inspector"),

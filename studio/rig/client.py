@@ -26,7 +26,7 @@ Guarantees:
 
 Threads: every signal (``state_changed``, ``event_received``, ``status_changed``,
 ``line_logged``) and every Future callback fires **on the client's thread**. GUI code must hop
-to its own thread (``studio.gui.rig_panel`` does so with queued Qt signals). The public methods
+to its own thread (``studio.gui.rig.panel`` does so with queued Qt signals). The public methods
 are thread-safe; :meth:`call` blocks and must not be used on a GUI thread.
 """
 

@@ -78,3 +78,50 @@ def test_open_session_reaches_the_panels_and_refuses_a_broken_one(main_window, t
     assert main_window.open_session(root)
     assert seen == [root] and main_window.session_path == root
     assert "monday shoot" in main_window.windowTitle()
+
+
+def test_view_shortcuts_show_and_raise_never_hide(main_window, qtbot):
+    """Ctrl+1 with the rig panel tabbed behind another brings it to the front (it used to close it)."""
+    main_window.show_panel("inspector")
+    for _ in range(2):
+        main_window.panel_actions["rig"].trigger()
+        assert main_window.docks["rig"].isVisible()
+        qtbot.waitUntil(lambda: not main_window.docks["rig"].visibleRegion().isEmpty(), timeout=2000)
+    assert main_window.panel_actions["rig"].shortcut().toString() == "Ctrl+1"
+    # Ctrl+O means one thing: the window's open session
+    from PySide6.QtGui import QKeySequence, QShortcut
+    owners = [a.text() for a in main_window.findChildren(type(main_window.panel_actions["rig"]))
+              if a.shortcut() == QKeySequence("Ctrl+O")]
+    owners += [s.parent().objectName() for s in main_window.findChildren(QShortcut) if s.key() == QKeySequence("Ctrl+O")]
+    assert owners == ["Open session…"], owners
+
+
+def test_the_window_fits_a_1366x768_screen(main_window, qtbot):
+    hint = main_window.minimumSizeHint()
+    assert hint.width() <= 1366 and hint.height() <= 768, hint
+    main_window.resize(1366, 768)
+    qtbot.waitUntil(lambda: main_window.width() <= 1366 and main_window.height() <= 768, timeout=2000)
+    for key in main_window.panels:
+        main_window.show_panel(key)
+        qtbot.wait(20)
+        assert main_window.width() <= 1366 and main_window.height() <= 768, key
+
+
+def test_recent_sessions_are_remembered(qtbot, studio_settings, tmp_path):
+    from studio.gui.main_window import MainWindow
+    from studio.session import Manifest, Session
+    from tests.session.conftest import make_rig
+
+    root = Session.create(tmp_path / "session", Manifest("tuesday", make_rig())).root
+    w1 = MainWindow(settings=studio_settings)
+    qtbot.addWidget(w1)
+    assert w1.open_session(tmp_path)           # the folder above: the session inside is found
+    assert w1.session_path == root
+    w1.close()
+    w2 = MainWindow(settings=studio_settings)
+    qtbot.addWidget(w2)
+    actions = w2.recent_menu.actions()
+    assert [a.text() for a in actions] == [str(root.resolve())]
+    actions[0].trigger()
+    assert w2.studio.session is not None and w2.studio.session.manifest.name == "tuesday"
+    w2.close()

@@ -31,8 +31,11 @@ def connect(qtbot, panel, url):
 def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_name):
     dev = sim.device(sim_name)
     assert not panel.start_take_button.isEnabled()  # nothing to drive yet
+    assert panel.camera_tiles[1].state_label.text().startswith("? unknown")   # not "idle" before connecting
+    assert panel.connection.badge.text() == "NOT CONNECTED"
     connect(qtbot, panel, f"sim://{sim_name}?latency_ms=150")
     assert panel.start_take_button.isEnabled() and "firmware 1.0.0-sim" in panel.detail_label.text()
+    assert panel.connection.badge.text() == "SIMULATOR"           # nobody shoots on sim:// by mistake
 
     # the port answers 150 ms late: clicks must still return at once
     t = time.perf_counter()
@@ -54,6 +57,8 @@ def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_
                                 for t in panel.camera_tiles.values()), timeout=3000)
     qtbot.waitUntil(lambda: "STROBING 59.940 Hz" in panel.strobe_label.text(), timeout=3000)
     qtbot.waitUntil(lambda: panel.take_clock.text().startswith("● REC"), timeout=3000)
+    assert not panel.start_take_button.isEnabled()               # one take at a time
+    assert "#da3633" in panel.styleSheet()                        # the panel is framed red while recording
     qtbot.wait(300)
     qtbot.keyClick(panel.take_name, Qt.Key.Key_F6)
     qtbot.waitUntil(lambda: not dev.snapshot()["strobe"] and dev.snapshot()["rec"] == 0, timeout=4000)
@@ -72,12 +77,12 @@ def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_
     assert panel.camera_tiles[1].state_label.text().startswith("idle")
 
     log_text = panel.log_view.toPlainText()
-    assert "take t042 · smile started" in log_text and "fault" in log_text
+    assert "take t042 · smile start" in log_text and "fault" in log_text
     files = list(panel.log_dir.glob("rig-*.jsonl"))
     records = read_rig_log(files[0])
     takes = [r for r in records if r["kind"] == "take"]
     assert [t["action"] for t in takes] == ["start", "stop"] and takes[0]["name"] == "t042"
-    assert takes[0]["expression"] == "smile" and takes[0]["strobe_t_us"] is not None
+    assert takes[0]["expression"] == "smile" and takes[0]["strobe"]["t"] and takes[0]["lead_s"] == 0.4
     panel.grab().save(str(panel.log_dir / "rig-panel.png"))
 
     qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # disconnect: safe state
@@ -117,3 +122,41 @@ def test_take_on_the_real_firmware(qtbot, panel, run_firmware):
     assert len(flashes.rises) >= 15  # ~0.4 s at 59.94 Hz
     assert len([e for e in log if e.pin == "A0" and e.level == 1]) == 2  # camera 1: start, stop
     assert [e.level for e in log if e.pin == "D2"][-1] == 0  # disconnect → safe: panel 1 off
+
+
+def test_takes_go_into_the_open_session_with_counting_names(qtbot, main_window, panel, sim_name, tmp_path):
+    from PySide6.QtWidgets import QMessageBox
+
+    from studio.session import load_manifest
+
+    assert main_window.new_session(tmp_path / "shoot", "monday shoot")
+    assert panel.take_name.text() == "take-001"
+    connect(qtbot, panel, f"sim://{sim_name}")
+    for expected in ("take-001", "take-002"):
+        panel.take_expression.setCurrentText("smile")
+        qtbot.mouseClick(panel.start_take_button, Qt.MouseButton.LeftButton)
+        qtbot.waitUntil(lambda: panel.runner.state.value == "recording", timeout=5000)
+        qtbot.mouseClick(panel.stop_take_button, Qt.MouseButton.LeftButton)
+        qtbot.waitUntil(lambda: panel.runner.state.value == "idle", timeout=5000)
+        qtbot.waitUntil(lambda e=expected: panel.take_name.text() != e, timeout=3000)
+    m = load_manifest(tmp_path / "shoot")[0]
+    assert [t.name for t in m.takes] == ["take-001", "take-002"] and panel.take_name.text() == "take-003"
+    assert all(t.stop > t.start for t in m.takes) and m.rig_log == "rig-log.jsonl"
+    takes = [r for r in read_rig_log(tmp_path / "shoot" / "rig-log.jsonl") if r["kind"] == "take"]
+    assert [(r["name"], r["action"]) for r in takes] == [("take-001", "start"), ("take-001", "stop"),
+                                                         ("take-002", "start"), ("take-002", "stop")]
+    assert panel.takes.list.count() == 2 and "take-002" in panel.takes.list.item(0).text()
+
+    # disconnecting mid-take asks first; Cancel keeps the take running
+    qtbot.mouseClick(panel.start_take_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: panel.runner.state.value == "recording", timeout=5000)
+    qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)
+    box = panel._confirm
+    assert box is not None and box.isVisible() and panel.client is not None
+    box.button(QMessageBox.StandardButton.Cancel).click()
+    assert panel.client is not None and panel.runner.state.value == "recording"
+    assert main_window.busy_reasons()                               # closing the window would ask too
+    qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)
+    panel._confirm.button(QMessageBox.StandardButton.Yes).click()
+    assert panel.client is None
+    qtbot.waitUntil(lambda: not sim.device(sim_name).snapshot()["strobe"], timeout=3000)   # safe state

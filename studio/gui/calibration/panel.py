@@ -84,12 +84,12 @@ class CalibrationPanel(QWidget):
         self._report_timer = QTimer(self)
         self._report_timer.timeout.connect(self._report_step)
         self._build()
-        self._set_message("Open a session (Ctrl+O) to review its radiometric calibrations.")
+        self._set_message("Open a session (File → Open session…, Ctrl+O) to review its radiometric calibrations.")
 
     # -- layout ------------------------------------------------------------------------------
     def _build(self) -> None:
         self.open_button = QPushButton("Open session…")
-        self.open_button.setToolTip("Open a capture session folder — Ctrl+O")
+        self.open_button.setToolTip("Open a capture session folder (the studio's session) — Ctrl+O")
         self.open_button.clicked.connect(self._open_dialog)
         self.session_label = QLabel("no session")
         self.resolve_button = QPushButton("Re-solve")
@@ -164,7 +164,7 @@ class CalibrationPanel(QWidget):
         lay.addLayout(bar)
         lay.addWidget(self.banner)
         lay.addWidget(split, 1)
-        for seq, fn in (("Ctrl+O", self._open_dialog), ("Ctrl+R", self.resolve), ("Ctrl+E", self._export_dialog),
+        for seq, fn in (("Ctrl+R", self.resolve), ("Ctrl+E", self._export_dialog),
                         ("Escape", self.cancel), ("Ctrl+Shift+A", lambda: self.review_box.decide("accepted")),
                         ("Ctrl+Shift+J", lambda: self.review_box.decide("rejected"))):
             sc = QShortcut(QKeySequence(seq), self)
@@ -463,6 +463,10 @@ class CalibrationPanel(QWidget):
 
     # -- dialogs -----------------------------------------------------------------------------
     def _open_dialog(self) -> None:
+        chooser = getattr(self.window, "_choose_session", None)   # the studio's session: every panel follows
+        if callable(chooser):
+            chooser()
+            return
         folder = QFileDialog.getExistingDirectory(self, "Open capture session")
         if folder:
             self.open_session(folder)

@@ -57,7 +57,7 @@ class InspectorPanel(QWidget):
     # -- layout ------------------------------------------------------------------------------
     def _build(self) -> None:
         self.open_button = QPushButton("Open pair…")
-        self.open_button.setToolTip("Open a clear and a filtered texture (EXR, 16-bit PNG/TIFF) — Ctrl+O")
+        self.open_button.setToolTip("Open a clear and a filtered texture (EXR, 16-bit PNG/TIFF) — Ctrl+Shift+O")
         self.open_button.clicked.connect(self._open_dialog)
         self.sample_button = QPushButton("Sample")
         self.sample_button.setToolTip("The built-in virtual face: a neutral and a flushed frame")
@@ -147,7 +147,8 @@ class InspectorPanel(QWidget):
         lay.addLayout(bar)
         lay.addWidget(split, 1)
         lay.addLayout(status)
-        for seq, fn in (("Ctrl+O", self._open_dialog), ("Ctrl+R", self.run), ("Ctrl+E", self._export_dialog),
+        # Ctrl+O is the window's (open a session) and nothing else's
+        for seq, fn in (("Ctrl+Shift+O", self._open_dialog), ("Ctrl+R", self.run), ("Ctrl+E", self._export_dialog),
                         ("Escape", self.cancel)):
             sc = QShortcut(QKeySequence(seq), self)
             sc.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)

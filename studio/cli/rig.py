@@ -215,13 +215,15 @@ def _act(args, cfg, client, P) -> int:
             _print({"width_ms": [int(x) for x in r.fields["width_ms"].split(",")],
                     "active_low": P.mask_to_numbers(r.int("low"), P.N_CAMERAS)})
     elif act == "take":
-        from studio.rig.takes import LEAD_S, TAIL_S, ClientLink, TakeError, TakePlan, TakeRunner
+        from studio.rig.takes import LEAD_S, TAIL_S, ClientLink, StrobeSettings, TakeError, TakePlan, TakeRunner
 
         preset = args.preset or cfg.default_preset
         if preset not in cfg.presets:
             raise CliError(f"no strobe preset {preset!r}; the config has: " + ", ".join(cfg.presets))
-        plan = TakePlan(args.name, args.expression, cfg.presets[preset].command(),
-                        LEAD_S if args.lead is None else args.lead, TAIL_S if args.tail is None else args.tail)
+        p = cfg.presets[preset]
+        plan = TakePlan(args.name, args.expression, StrobeSettings(p.freq_hz, p.width_us, p.phase_us),
+                        lead_s=LEAD_S if args.lead is None else args.lead,
+                        tail_s=TAIL_S if args.tail is None else args.tail)
         runner = TakeRunner(ClientLink(client))
         try:
             take = runner.start(plan) if args.op == "start" else runner.stop(plan)

@@ -2,7 +2,10 @@
 
 A panel is any QWidget built by ``factory(window)`` where ``window`` is the
 :class:`~studio.gui.main_window.MainWindow` (it offers ``window.engine_bridge`` for background
-work and ``window.show_error``). To add a panel, append a :class:`PanelSpec` to :data:`PANELS`.
+work, ``window.show_error``, and ``window.studio``, the open session). To add a panel, append a
+:class:`PanelSpec` to :data:`PANELS` (or call :func:`register` from a package's import); a panel that
+has ``open_session(path)`` gets every session the window opens, ``busy_reason()`` is asked before the
+window closes, ``shutdown()`` is called when it does.
 Factories import their module lazily so a panel's heavy imports (VTK, say) cost nothing until used.
 """
 
@@ -39,4 +42,12 @@ PANELS: list[PanelSpec] = [
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+1", tab_with="inspector"),
     PanelSpec("calibration", "Calibration review", "studio.gui.calibration.panel:CalibrationPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+3", tab_with="inspector"),
+    PanelSpec("browser", "Session browser", "studio.gui.browser:SessionBrowser",
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+4", tab_with="inspector"),
 ]
+
+
+def register(spec: PanelSpec) -> PanelSpec:
+    """Add a panel (a panel of that key is replaced) — for packages that bring one (a mesh viewer)."""
+    PANELS[:] = [p for p in PANELS if p.key != spec.key] + [spec]
+    return spec

@@ -3,9 +3,9 @@
 A real shoot's rig log is written by :class:`studio.rig.client.RigClient` while it drives the
 controller. Here the same firmware model the emulator uses (:class:`studio.rig.sim.SimFirmware`)
 is driven with the same command sequence as the client (handshake, watchdog heartbeats every
-0.5 s; a recording is record all, a dark lead-in, strobe on … strobe off, a dark tail, record
-stop — see :meth:`VirtualHost.record`), on
-a simulated clock, and every request, reply, event, state change and take boundary is written by
+0.5 s) and the studio's one take sequence, :class:`studio.rig.takes.TakeRunner` (record all, a
+dark lead-in with sync marks, strobe on … strobe off, sync marks, a dark tail, record stop — the
+host is the runner's :class:`~studio.rig.takes.RigLink`), on a simulated clock, and every request, reply, event, state change and take boundary is written by
 :class:`studio.rig.riglog.RigLog` — so synthetic logs are byte-for-byte in the real format and
 carry the device times (µs) the session's strobe timing comes from.
 
@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from studio.rig import protocol as P
+from studio.rig.takes import StrobeSettings, TakePlan, TakeRunner
 from studio.rig.riglog import RigLog
 from studio.rig.sim import SimFirmware
 
@@ -38,6 +39,7 @@ TAIL_S = 0.1
 #: blanking (its readout is ≈ 85 % of the frame) lights whole frames and says nothing of the
 #: camera's sub-frame phase; flashes (n + ½) periods apart split half a frame apart, so of two
 #: at least one splits inside the rows of every camera whose blanking is under half a frame.
+#: (The take runner's defaults, :mod:`studio.rig.takes`.)
 MARK_SPACING_PERIODS = 2.5
 #: sync marks before the strobe and after it
 MARKS = 2
@@ -110,7 +112,14 @@ class VirtualHost:
         return out
 
     def call(self, command: P.Command, internal: bool = False) -> P.Reply:
-        """Send one request, log it and everything that comes back; returns the reply."""
+        """Send one request, log it and everything that comes back; returns the reply.
+
+        A REC or TRIG command while a camera's trigger pulse still runs waits for the pulse's end
+        first (the firmware would answer BUSY; the real client retries until it is over)."""
+        if command.verb in ("REC", "TRIG") and not internal and self.fw.pulse_end:
+            pulse_end = max(self.fw.pulse_end.values())
+            if pulse_end + 0.005 > self.now:
+                self.wait_until(pulse_end + 0.005)
         rid = self._next_id
         self._next_id = self._next_id % 65535 + 1
         line = command.encode(rid)
@@ -128,7 +137,27 @@ class VirtualHost:
                 self.last_events.append(msg)
         if reply is None or not reply.ok:
             raise RuntimeError(f"virtual rig refused {line!r}: {reply.raw if reply else 'no reply'}")
+        if command.text == "STROBE STOP":
+            self._stop_events = list(self.last_events)
         return reply
+
+    # -- the take runner's link (studio.rig.takes.RigLink): rig time, s -------------------------
+    def sleep(self, seconds: float) -> None:
+        self.wait_until(self.now + seconds)
+
+    def sleep_until(self, t: float) -> None:
+        self.wait_until(t)
+
+    def clock(self) -> float:
+        return self.now
+
+    def reply_time(self, reply: P.Reply) -> float:
+        """Rig time of a reply's device stamp (its ``t``), else of its arrival."""
+        t = reply.fields.get("t")
+        return (int(t) - self.fw.us(0.0)) / 1e6 if t is not None and str(t).isdigit() else self.now
+
+    def log_record(self, kind: str, **fields) -> dict:
+        return self.log.write(kind, **fields)
 
     def wait_until(self, t: float) -> None:
         """Let rig time pass to ``t``, sending the client's idle heartbeat (STATUS every 0.5 s)."""
@@ -159,27 +188,14 @@ class VirtualHost:
         self._strobe_cfg = (freq_hz, width_us, phase_us)
         return dict(self.call(P.strobe_cfg(freq_hz, width_us, phase_us, 0)).fields)
 
-    def _sync_marks(self, n: int, period: float) -> list[float]:
-        """Fire ``n`` single flashes ``MARK_SPACING_PERIODS`` periods apart; their rig times."""
-        freq, width, _ = self._strobe_cfg
-        self.call(P.strobe_cfg(freq, width, 0, 1))
-        times = []
-        for i in range(n):
-            if i:
-                self.wait_until(times[-1] + MARK_SPACING_PERIODS * period)
-            reply = self.call(P.strobe_start())
-            times.append((int(reply.fields["t"]) - self.fw.us(0.0)) / 1e6)
-            self.wait_until(self.now + 2 * width * 1e-6)  # the pulse is over: the strobe is idle
-        self.call(P.strobe_cfg(*self._strobe_cfg, 0))
-        return times
-
     def _trig_time(self, reply: P.Reply) -> float:
         return (int(reply.fields["t"]) - self.fw.us(0.0)) / 1e6
 
     def record(self, name: str, expression: str, duration: float, strobe: bool, lead: float = LEAD_S,
                tail: float = TAIL_S) -> TakeTiming:
-        """One recording: record all, (``lead`` s dark, strobe on, ``duration`` s, strobe off,
-        ``tail`` s dark,) record stop.
+        """One recording with the studio's take sequence (:class:`studio.rig.takes.TakeRunner`):
+        record all, (``lead`` s dark with sync marks, strobe on, ``duration`` s, strobe off, sync
+        marks, ``tail`` s dark,) record stop. The strobe is the one :meth:`configure_strobe` set.
 
         Under the strobe every recording starts and ends dark: the lead-in outlasts every
         camcorder's start latency, so the first flash and the last one fall inside every camera's
@@ -189,45 +205,23 @@ class VirtualHost:
         all through a recording (as before) every row of every frame integrates exactly one
         flash, per-row brightness is flat and the cameras' sub-frame offsets are unobservable.
         """
-        rec = self.call(P.rec_start("all"))
-        trigger = self._trig_time(rec)
-        start = self.now  # the take spans the recording, dark ends included
-        cfg = self._strobe_cfg if strobe else None
-        self.log.write("take", action="start", name=name, expression=expression,
-                       strobe={"freq_hz": cfg[0], "width_us": cfg[1], "phase_us": cfg[2]} if cfg else {},
-                       record=dict(rec.fields))
-        strobe_reply = None
-        strobe_on = None
-        marks: list[float] = []
-        if strobe:
-            period = 1.0 / self._strobe_cfg[0]
-            self.wait_until(self.now + lead)
-            marks += self._sync_marks(MARKS, period)
-            self.wait_until(marks[-1] + MARK_SPACING_PERIODS * period)
-            strobe_reply = self.call(P.strobe_start())
-            strobe_on = (int(strobe_reply.fields["t"]) - self.fw.us(0.0)) / 1e6
-        lit_from = self.now
-        self.wait_until(lit_from + duration)
-        stop_reply = self.call(P.strobe_stop()) if strobe else None
+        settings = StrobeSettings(*self._strobe_cfg) if strobe else None
+        plan = TakePlan(name, expression, settings, configure=False, lead_s=lead,
+                        tail_s=tail if strobe else 0.0, marks=MARKS, mark_spacing=MARK_SPACING_PERIODS)
+        runner = TakeRunner(self)
+        begun = runner.start(plan)
+        self.wait_until(self.now + duration)
+        ended = runner.stop()
         strobe_off = None
-        for ev in self.last_events if stop_reply is not None else []:
+        for ev in getattr(self, "_stop_events", []) if strobe else []:
             if ev.name == "STROBE OFF":
                 strobe_off = (int(ev.fields["t"]) - self.fw.us(0.0)) / 1e6
-        if strobe:
-            # the last flash rose at most one period before STROBE OFF
-            last = strobe_on + self.fw.strobe.phase_ns / 1e9 + (self.fw.strobe.pulses_at_stop - 1) * period
-            self.wait_until(last + MARK_SPACING_PERIODS * period)
-            marks += self._sync_marks(MARKS, period)
-        # a camera's record trigger is a pulse (100 ms by default): REC STOP must wait for its end
-        pulse_end = max(self.fw.pulse_end.values(), default=self.now)
-        self.wait_until(max(self.now + (tail if strobe else 0.0), pulse_end + 0.005))
-        rec_stop = self.call(P.rec_stop("all"))
-        self.log.write("take", action="stop", name=name, expression=expression,
-                       strobe=dict(stop_reply.fields) if stop_reply else {}, record=dict(rec_stop.fields))
         s = self.fw.strobe
-        return TakeTiming(name, expression, start, self.now, trigger, self._trig_time(rec_stop), strobe_on,
+        return TakeTiming(name, expression, begun.times["at"], ended.times["at"], begun.times["trigger"],
+                          ended.times["trigger"], begun.times.get("strobe_on"),
                           s.period_ns / 1e9 if strobe else None, s.width_ns / 1e9 if strobe else None,
-                          s.phase_ns / 1e9 if strobe else None, strobe_off, marks)
+                          s.phase_ns / 1e9 if strobe else None, strobe_off,
+                          begun.times.get("marks", []) + ended.times.get("marks", []))
 
     def note(self, message: str) -> None:
         self.log.write("note", message=message)

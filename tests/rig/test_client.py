@@ -15,7 +15,7 @@ from concurrent.futures import wait
 
 import pytest
 
-from studio.rig.takes import ClientLink, TakePlan, TakeRunner
+from studio.rig.takes import ClientLink, StrobeSettings, TakePlan, TakeRunner
 
 from studio.rig import protocol as P
 from studio.rig import sim
@@ -159,7 +159,7 @@ def test_unplug_mid_take_fails_clearly_and_recovers_with_the_real_state(sim_name
     dev = sim.device(sim_name, reset_on_unplug=reset_on_unplug)
     client = make(f"sim://{sim_name}", reply_timeout=0.1, attempts=2)
     client.call(P.light("all", True))
-    TakeRunner(ClientLink(client)).start(TakePlan("t7", "smile"))
+    TakeRunner(ClientLink(client)).start(TakePlan("t7", "smile", StrobeSettings(29.97, 2000), lead_s=0.05))
     futures = []
     stop = threading.Event()
 
@@ -222,7 +222,7 @@ def test_close_sends_the_safe_state(sim_name):
     dev = sim.device(sim_name)
     client = make(f"sim://{sim_name}", safe_lights=[1, 2])
     client.call(P.light("all", True))
-    TakeRunner(ClientLink(client)).start(TakePlan("t1", lead_s=0.05))
+    TakeRunner(ClientLink(client)).start(TakePlan("t1", strobe=StrobeSettings(29.97, 2000), lead_s=0.05))
     client.close()
     snap = dev.snapshot()
     assert snap["lights"] == 0b11 and not snap["strobe"] and snap["trig"] == 0

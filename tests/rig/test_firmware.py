@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from studio.rig.takes import ClientLink, TakePlan, TakeRunner
+from studio.rig.takes import ClientLink, StrobeSettings, TakePlan, TakeRunner
 import serial
 
 from studio.rig import protocol as P
@@ -410,7 +410,7 @@ def test_client_round_trip_and_take_on_the_real_firmware(run_firmware, tmp_path)
         assert client.hello.fw == "1.0.0" and client.hello.board == "uno"
         rtts = sorted(client.ping() * 1000 for _ in range(200))
         runner = TakeRunner(ClientLink(client))
-        take = runner.start(TakePlan("t001", "smile", P.strobe_cfg(29.97, 2000)))
+        take = runner.start(TakePlan("t001", "smile", StrobeSettings(29.97, 2000)))
         assert take.record["rec"] == "0xFF"
         time.sleep(0.5)
         runner.stop()
@@ -440,7 +440,7 @@ def test_client_survives_the_emulator_dying_and_coming_back(run_firmware, tmp_pa
     try:
         assert client.wait_ready(8)
         client.call(P.light("all", True))
-        TakeRunner(ClientLink(client)).start(TakePlan("t2", lead_s=0.05))
+        TakeRunner(ClientLink(client)).start(TakePlan("t2", strobe=StrobeSettings(29.97, 2000), lead_s=0.05))
         emu.stop()  # yank it mid-take
         deadline = time.monotonic() + 5
         while client.state.value not in ("fault", "absent") and time.monotonic() < deadline:

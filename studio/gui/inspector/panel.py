@@ -206,6 +206,23 @@ class InspectorPanel(QWidget):
         self._show_current()
         self.texture_loaded.emit()
 
+    def open_pair_frame(self, root, pair: int, take: str, frame: int | None = None) -> None:
+        """A stereo pair's calibrated frame from a session (:func:`studio.app.pair_view.pair_frame`,
+        in the engine): the pair's model from its accepted calibrations, both cameras' frame
+        linearised and registered — no files picked by hand."""
+        from studio.app.pair_view import pair_frame
+
+        def done(pf):
+            self.model = pf.model
+            self.pixels = pf.pixels
+            self.reference_pixels = None
+            self.saturation = pf.saturation * 0.999
+            self.source = pf.source
+            self.mode.setCurrentIndex(list(MODES).index("six"))
+            self._texture_ready()
+
+        self._submit(pair_frame, root, pair, take, frame, name=f"pair {pair} of {take}", on_done=done)
+
     def set_model(self, model: SixPrimaryModel) -> None:
         self.model = model
         self.result = None

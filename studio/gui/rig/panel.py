@@ -347,8 +347,8 @@ class RigPanel(QWidget):
         try:
             plan = TakePlan(self.take_name.text().strip() if name is None else name,
                             self.take_expression.currentText().strip() if expression is None else expression,
-                            self.strobe.command(), self.takes.lead.value() if lead_s is None else lead_s,
-                            self.takes.tail.value() if tail_s is None else tail_s)
+                            self.strobe.settings(), lead_s=self.takes.lead.value() if lead_s is None else lead_s,
+                            tail_s=self.takes.tail.value() if tail_s is None else tail_s)
             self.runner.start_async(plan)
         except (ValueError, TakeError) as exc:
             self._error("Start take", str(exc))

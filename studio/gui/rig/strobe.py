@@ -74,6 +74,14 @@ class StrobeBox(QGroupBox):
         return P.strobe_cfg(self.freq_spin.value(), self.width_spin.value(), self.phase_spin.value(),
                             self.count_spin.value())
 
+    def settings(self):
+        """The form's strobe for a take (runs until the take stops; ``ValueError`` if out of range)."""
+        from studio.rig.takes import StrobeSettings
+
+        s = StrobeSettings(self.freq_spin.value(), self.width_spin.value(), self.phase_spin.value())
+        s.command()   # validated as the firmware will
+        return s
+
     def show_status(self, status, blink: bool) -> None:
         if status is None:
             self.lamp.set("#30363d")

@@ -20,9 +20,32 @@ def studio_settings(tmp_path):
     return QSettings(str(tmp_path / "studio.ini"), QSettings.Format.IniFormat)
 
 
+def _check_heartbeat(beat) -> None:
+    from heartbeat import REPORTS
+
+    report = beat.stop()
+    REPORTS.append(report)
+    bad = report.failures()
+    assert not bad, ("the GUI thread was held > 50 ms: "
+                     + "; ".join(f"{s.kind} {s.cpu_s * 1000:.0f} ms CPU ({s.wall_s * 1000:.0f} ms wall) in {s.where}"
+                                 for s in bad[:5]))
+
+
 @pytest.fixture
-def main_window(qtbot, studio_settings):
-    """The real main window with every registered panel, closed (engine shut down) afterwards."""
+def heartbeat(request, qtbot):
+    """The GUI heartbeat (tests/heartbeat.py): fails the test if the studio held the GUI thread
+    more than 50 ms at a time (busy, or waiting in studio code) while the test ran."""
+    from heartbeat import Heartbeat
+
+    beat = request.node._heartbeat = Heartbeat(request.node.nodeid).start()
+    yield beat
+    _check_heartbeat(beat)
+
+
+@pytest.fixture
+def main_window(qtbot, studio_settings, request):
+    """The real main window with every registered panel, closed (engine shut down) afterwards;
+    the GUI heartbeat watches everything the test does with it."""
     from studio.gui.app import make_app
     from studio.gui.main_window import MainWindow
 
@@ -31,5 +54,44 @@ def main_window(qtbot, studio_settings):
     qtbot.addWidget(window)
     window.show()
     qtbot.waitExposed(window)
+    qtbot.wait(50)   # the first paint belongs to opening the window, not to the test
+    from heartbeat import Heartbeat
+
+    beat = window.heartbeat = request.node._heartbeat = Heartbeat(request.node.nodeid).start()
     yield window
-    window.close()
+    try:
+        _check_heartbeat(beat)      # what the test did; quitting (engine shutdown) is not measured
+    finally:
+        window.close()
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_teardown(item):
+    """Stop the heartbeat before pytest-qt closes the test's windows: quitting (the engine's
+    shutdown waits for its jobs) is not what a test measures."""
+    beat = getattr(item, "_heartbeat", None)
+    if beat is not None:
+        beat.stop()
+    yield
+
+
+def pytest_terminal_summary(terminalreporter):
+    try:
+        from heartbeat import REPORTS
+    except ImportError:
+        return
+    if not REPORTS:
+        return
+    tr = terminalreporter
+    tr.section("GUI heartbeat (10 ms timer; a stall = the GUI thread busy > 50 ms)")
+    worst = sorted(REPORTS, key=lambda r: -r.max_cpu_s)
+    tr.write_line(f"{len(REPORTS)} GUI tests, {sum(r.ticks for r in REPORTS)} ticks; worst GUI-thread time "
+                  f"between ticks {worst[0].max_cpu_s * 1000:.1f} ms ({worst[0].test}); "
+                  f"median over tests {sorted(r.max_cpu_s for r in REPORTS)[len(REPORTS) // 2] * 1000:.1f} ms; "
+                  f"worst wall gap {max(r.max_wall_s for r in REPORTS) * 1000:.0f} ms (includes a loaded machine)")
+    for r in worst[:8]:
+        tr.write_line(f"  {r.max_cpu_s * 1000:6.1f} ms  {r.test}")
+    stalls = [(r.test, s) for r in REPORTS for s in r.stalls]
+    for test, s in stalls[:20]:
+        tr.write_line(f"  stall {s.owner} {s.kind} {s.cpu_s * 1000:.0f} ms CPU / {s.wall_s * 1000:.0f} ms wall in "
+                      f"{s.where} ({test})")

@@ -66,20 +66,28 @@ class StudioModel:
         self.recent: list[str] = [str(p) for p in (recent or [])][:MAX_RECENT]
 
     # -- sessions ----------------------------------------------------------------------------
-    def open(self, path: str | Path) -> Session:
-        """Open and validate a session (raises :class:`studio.session.SessionError`)."""
-        session = Session.open(Session.locate(path), check_files=False)
+    @staticmethod
+    def load(path: str | Path) -> Session:
+        """Read and validate a session (or the ``session`` inside a ``studio synth`` folder); any
+        thread (the window does it in the engine). Raises :class:`studio.session.SessionError`."""
+        return Session.open(Session.locate(path), check_files=False)
+
+    def set_session(self, session: Session) -> Session:
+        """Make a loaded session the open one (``session_opened``)."""
         self.session = session
         self._remember(session.root)
         self.session_opened.emit(session)
         return session
 
+    def open(self, path: str | Path) -> Session:
+        """Open and validate a session (raises :class:`studio.session.SessionError`)."""
+        return self.set_session(self.load(path))
+
     def new(self, folder: str | Path, name: str, config) -> Session:
         """Create an empty session for a shoot with this rig, and open it."""
         manifest = Manifest(name, rig_from_config(config), rig_log=None, source={"kind": "capture"},
                             created=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-        session = Session.create(folder, manifest)
-        return self.open(session.root)
+        return self.load(Session.create(folder, manifest).root)
 
     def close(self) -> None:
         self.session = None

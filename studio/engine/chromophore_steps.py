@@ -39,14 +39,19 @@ class ChromophoreResult:
     def relative_change(self) -> np.ndarray | None:
         """Hemoglobin now / reference − 1 per texel. More robust than Δ in volume fraction: the
         lookup surfaces' population skin parameters rescale Ch per subject but barely its ratio
-        (semi-synthetic test on real spectra, docs/science.md §5)."""
+        (semi-synthetic test on real spectra, docs/science.md §5). Computed once (on the worker
+        that made the result: a 4-Mtexel division is 20 ms a GUI must not spend per ROI move)."""
         if self.delta_hemoglobin is None or self.reference is None:
             return None
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return self.maps.hemoglobin / self.reference.hemoglobin - 1.0
+        cached = self.__dict__.get("_relative_change")
+        if cached is None:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                cached = self.__dict__["_relative_change"] = self.maps.hemoglobin / self.reference.hemoglobin - 1.0
+        return cached
 
     def __post_init__(self) -> None:
         self.mode = self.mode or ("delta" if self.delta_hemoglobin is not None else self.maps.mode)
+        self.relative_change   # noqa: B018 — computed here, on the worker thread
         if self.summary is None:
             self.summary = self.maps.summary()
             self.summary["mode"] = self.mode

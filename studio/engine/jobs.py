@@ -206,6 +206,13 @@ class Engine:
         self._pool = ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix="studio-engine")
         self._jobs: list[Job] = []
         self._lock = threading.Lock()
+        # start the workers now: the pool would start each on a first submit, and starting a
+        # thread waits for the OS to run it — a GUI thread submitting a job on a loaded machine
+        # waited 1.8 s for that once (heartbeat)
+        ready = threading.Barrier(max_workers + 1)
+        for _ in range(max_workers):
+            self._pool.submit(ready.wait, 10)
+        ready.wait(10)
 
     def create(self, fn: Callable[..., Any], *args: Any, name: str | None = None, **kwargs: Any) -> Job:
         """Make a :class:`Job` for ``fn(ctx, *args, **kwargs)`` without starting it.

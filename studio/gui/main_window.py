@@ -13,7 +13,7 @@ minimum size; View → a panel (Ctrl+1…) shows it and brings it to the front.
 
 from __future__ import annotations
 
-from PySide6.QtCore import QByteArray, QSettings, Qt
+from PySide6.QtCore import QByteArray, QSettings, Qt, Signal
 from PySide6.QtGui import QAction, QGuiApplication, QKeySequence
 from PySide6.QtWidgets import (QDockWidget, QFileDialog, QFrame, QInputDialog, QLabel, QMainWindow, QMessageBox,
                                QScrollArea, QWidget)
@@ -29,6 +29,9 @@ LAYOUT_VERSION = 2  # bump when panels change so a stale saved layout is ignored
 
 class MainWindow(QMainWindow):
     """Main window. ``panels[key]`` is each panel's widget, ``docks[key]`` its dock."""
+
+    session_ready = Signal(str)     # a session was opened (its folder)
+    session_failed = Signal(str)    # it could not be (why)
 
     def __init__(self, settings: QSettings | None = None, engine: Engine | None = None,
                  panels: list[PanelSpec] | None = None):
@@ -113,6 +116,9 @@ class MainWindow(QMainWindow):
         scroll.setWidget(widget)
         dock.setWidget(scroll)
         self.addDockWidget(spec.area, dock)
+        # a tabbed dock behind another stays "visible" to Qt: panels that draw lazily learn here
+        # when they come to the front (``panel_visible(bool)``)
+        dock.visibilityChanged.connect(lambda on, w=widget: getattr(w, "panel_visible", lambda _on: None)(on))
         show = QAction(spec.title, self)
         if spec.shortcut:
             show.setShortcut(QKeySequence(spec.shortcut))
@@ -124,20 +130,30 @@ class MainWindow(QMainWindow):
         self.docks[spec.key] = dock
 
     # -- sessions ------------------------------------------------------------------------------
-    def open_session(self, path) -> bool:
+    def open_session(self, path) -> None:
         """Open a capture session folder (or the ``session`` inside a ``studio synth`` folder):
-        validate it, make it the studio's context (``window.studio``), then hand it to every panel
-        that has an ``open_session(path)`` (the calibration review, say). A session that does not
-        validate gets an error box naming its problems and changes nothing."""
-        from pathlib import Path
-
+        read and validate it in the engine, then make it the studio's context (``window.studio``)
+        and hand it to every panel that has an ``open_session(path)`` (the calibration review,
+        say); ``session_ready(root)`` when done. A session that does not validate gets an error
+        box naming its problems (``session_failed``) and changes nothing."""
         from studio.session import SessionError
 
-        try:
-            session = self.studio.open(path)
-        except (SessionError, FileNotFoundError, ValueError) as exc:
-            self.show_error("Cannot open session", str(exc).splitlines()[0], str(exc))
-            return False
+        bridge = self.engine_bridge.create(lambda ctx, p: self.studio.load(p), path, name=f"open {path}")
+
+        def failed(message, _tb):
+            exc = bridge.job.error
+            text = str(exc) if isinstance(exc, (SessionError, FileNotFoundError, ValueError)) else message
+            self.show_error("Cannot open session", text.splitlines()[0], text)
+            self.session_failed.emit(text)
+
+        bridge.finished.connect(self._session_loaded)
+        bridge.failed.connect(failed)
+        self.engine_bridge.start(bridge)
+
+    def _session_loaded(self, session) -> None:
+        from pathlib import Path
+
+        self.studio.set_session(session)
         self.session_path = Path(session.root)
         for widget in self.panels.values():
             opener = getattr(widget, "open_session", None)
@@ -145,7 +161,7 @@ class MainWindow(QMainWindow):
                 opener(self.session_path)
         self.setWindowTitle(f"Six-primary studio {__version__} — {session.manifest.name}")
         self.statusBar().showMessage(f"Session {session.manifest.name}: {self.session_path}")
-        return True
+        self.session_ready.emit(str(self.session_path))
 
     def _choose_session(self) -> None:
         folder = QFileDialog.getExistingDirectory(self, "Open session folder")
@@ -162,7 +178,8 @@ class MainWindow(QMainWindow):
         except (FileExistsError, ValueError, OSError, RigConfigError) as exc:
             self.show_error("Cannot create session", str(exc).splitlines()[0], str(exc))
             return False
-        return self.open_session(session.root)
+        self._session_loaded(session)
+        return True
 
     def _new_session(self) -> None:
         folder = QFileDialog.getExistingDirectory(self, "New session: choose an empty folder")

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gui_support import open_session
+
 pytestmark = pytest.mark.gui
 TINY = Path("/work/data/tiny/session")
 
@@ -29,9 +31,9 @@ def calibrated(tmp_path_factory):
     return root
 
 
-def test_browse_scrub_play_and_step_states(main_window, qtbot, calibrated):
+def test_browse_scrub_play_and_step_states(calibrated, main_window, qtbot):
     browser = main_window.panels["browser"]
-    assert main_window.open_session(calibrated.parent)      # the synth folder: its session is found
+    assert open_session(main_window, qtbot, calibrated.parent)      # the synth folder: its session is found
     main_window.show_panel("browser")
     takes = browser.tree.topLevelItem(0)
     assert takes.text(0) == "Takes" and takes.childCount() >= 2
@@ -53,8 +55,8 @@ def test_browse_scrub_play_and_step_states(main_window, qtbot, calibrated):
     assert browser.steps.rowCount() == len(browser.step_rows)
 
 
-def test_a_pairs_maps_without_picking_files(main_window, qtbot, calibrated):
-    assert main_window.open_session(calibrated)
+def test_a_pairs_maps_without_picking_files(calibrated, main_window, qtbot):
+    assert open_session(main_window, qtbot, calibrated)
     browser, inspector = main_window.panels["browser"], main_window.panels["inspector"]
     with qtbot.waitSignal(inspector.texture_loaded, timeout=60000):
         browser.open_pair_maps(1, "anger")
@@ -68,8 +70,8 @@ def test_a_pairs_maps_without_picking_files(main_window, qtbot, calibrated):
     assert 0.001 < np.nanmedian(hb) < 0.05                         # a plausible blood fraction
 
 
-def test_pair_maps_need_accepted_calibrations(main_window, qtbot, calibrated):
-    assert main_window.open_session(calibrated)
+def test_pair_maps_need_accepted_calibrations(calibrated, main_window, qtbot):
+    assert open_session(main_window, qtbot, calibrated)
     inspector = main_window.panels["inspector"]
     with qtbot.waitSignal(inspector.step_failed, timeout=60000) as blocker:
         main_window.panels["browser"].open_pair_maps(2, "anger")

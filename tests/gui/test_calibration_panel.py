@@ -108,7 +108,7 @@ def test_registered_as_a_dock_tabbed_with_the_inspector(main_window):
     assert isinstance(main_window.panels["calibration"], CalibrationPanel)
     dock = main_window.docks["calibration"]
     assert dock.windowTitle() == "Calibration review"
-    assert dock.toggleViewAction().shortcut().toString() == "Ctrl+3"
+    assert main_window.panel_actions["calibration"].shortcut().toString() == "Ctrl+3"
     assert dock in main_window.tabifiedDockWidgets(main_window.docks["inspector"])
 
 

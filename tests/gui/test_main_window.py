@@ -3,6 +3,8 @@
 import time
 
 import pytest
+
+from gui_support import open_session
 from PySide6.QtCore import Qt
 
 from studio.gui.panels import PANELS
@@ -66,16 +68,16 @@ def test_job_failure_reaches_the_gui_thread(main_window, qtbot):
     assert "RuntimeError" in row.message.toolTip()
 
 
-def test_open_session_reaches_the_panels_and_refuses_a_broken_one(main_window, tmp_path):
+def test_open_session_reaches_the_panels_and_refuses_a_broken_one(main_window, qtbot, tmp_path):
     from studio.session import Manifest, Session
     from tests.session.conftest import make_rig
 
     seen = []
     main_window.panels["activity"].open_session = seen.append     # any panel may take sessions
-    assert not main_window.open_session(tmp_path / "nowhere")
+    assert not open_session(main_window, qtbot, tmp_path / "nowhere")
     assert main_window.last_error[0] == "Cannot open session" and main_window.session_path is None
     root = Session.create(tmp_path / "s", Manifest("monday shoot", make_rig())).root
-    assert main_window.open_session(root)
+    assert open_session(main_window, qtbot, root)
     assert seen == [root] and main_window.session_path == root
     assert "monday shoot" in main_window.windowTitle()
 
@@ -115,7 +117,7 @@ def test_recent_sessions_are_remembered(qtbot, studio_settings, tmp_path):
     root = Session.create(tmp_path / "session", Manifest("tuesday", make_rig())).root
     w1 = MainWindow(settings=studio_settings)
     qtbot.addWidget(w1)
-    assert w1.open_session(tmp_path)           # the folder above: the session inside is found
+    assert open_session(w1, qtbot, tmp_path)           # the folder above: the session inside is found
     assert w1.session_path == root
     w1.close()
     w2 = MainWindow(settings=studio_settings)
@@ -123,5 +125,6 @@ def test_recent_sessions_are_remembered(qtbot, studio_settings, tmp_path):
     actions = w2.recent_menu.actions()
     assert [a.text() for a in actions] == [str(root.resolve())]
     actions[0].trigger()
-    assert w2.studio.session is not None and w2.studio.session.manifest.name == "tuesday"
+    qtbot.waitUntil(lambda: w2.studio.session is not None, timeout=10000)
+    assert w2.studio.session.manifest.name == "tuesday"
     w2.close()

@@ -58,7 +58,7 @@ def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_
     qtbot.waitUntil(lambda: "STROBING 59.940 Hz" in panel.strobe_label.text(), timeout=3000)
     qtbot.waitUntil(lambda: panel.take_clock.text().startswith("● REC"), timeout=3000)
     assert not panel.start_take_button.isEnabled()               # one take at a time
-    assert "#da3633" in panel.styleSheet()                        # the panel is framed red while recording
+    assert "#da3633" in panel.takes.styleSheet()                  # the take box is framed red while recording
     qtbot.wait(300)
     qtbot.keyClick(panel.take_name, Qt.Key.Key_F6)
     qtbot.waitUntil(lambda: not dev.snapshot()["strobe"] and dev.snapshot()["rec"] == 0, timeout=4000)
@@ -82,7 +82,7 @@ def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_
     records = read_rig_log(files[0])
     takes = [r for r in records if r["kind"] == "take"]
     assert [t["action"] for t in takes] == ["start", "stop"] and takes[0]["name"] == "t042"
-    assert takes[0]["expression"] == "smile" and takes[0]["strobe"]["t"] and takes[0]["lead_s"] == 0.4
+    assert takes[0]["expression"] == "smile" and takes[0]["strobe"]["freq_hz"] == 59.94 and takes[0]["lead_s"] == 0.4
     panel.grab().save(str(panel.log_dir / "rig-panel.png"))
 
     qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # disconnect: safe state

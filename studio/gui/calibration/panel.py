@@ -78,6 +78,7 @@ class CalibrationPanel(QWidget):
         self.solver: steps.Solver = solver or steps.default_solver
         self.model = ReviewModel()
         self.camera: str | None = None
+        self._dirty = False
         self._jobs: dict[str, object] = {}      # slot ("resolve" / "io") → running JobBridge
         self._report = None                     # (path, snapshot, image generator) while rendering
         self._frame_next: tuple[str, str] | None = None   # chart frame asked for while busy
@@ -265,7 +266,29 @@ class CalibrationPanel(QWidget):
         self.camera_list.set_rows(rows)
         self.camera_list.fit_rows()
 
+    def showEvent(self, event) -> None:  # noqa: N802 (Qt API)
+        super().showEvent(event)
+        if self._dirty:
+            self._show_camera()
+
+    def panel_visible(self, on: bool) -> None:
+        """The main window: this panel's dock came to the front (or went behind another)."""
+        self._hidden = not on
+        if on and self._dirty:
+            self._show_camera()
+
+    def on_screen(self) -> bool:
+        return self.isVisible() and not getattr(self, "_hidden", False)
+
     def _show_camera(self) -> None:
+        """Draw the selected camera in every view — only when the panel can be seen: a panel
+        tabbed behind another draws when it is brought to the front (drawing all eight views of a
+        camera is ≈ 0.15 s of GUI-thread time, which a session opened elsewhere must not cost)."""
+        if not self.on_screen():
+            self._dirty = True
+            self._update_buttons()
+            return
+        self._dirty = False
         cal = self.cals.get(self.camera)
         outliers = set(self.checks[self.camera].outliers) if cal is not None else set()
         pending = self.pending()

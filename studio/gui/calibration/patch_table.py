@@ -50,10 +50,42 @@ class PatchModel(QAbstractTableModel):
         self.cal: CameraCalibration | None = None
         self.outliers: set[int] = set()
         self.pending: set[str] = set()
+        self._rows: list[dict] = []
+        self._sort: list[dict] = []
+        self._use: list[bool] = []
 
     def set_calibration(self, cal: CameraCalibration | None, outliers: set[int], pending: set[str]) -> None:
+        """Show ``cal``'s patches. Every cell's text and sort key is computed here, once, in numpy:
+        the view asks ``data`` thousands of times while sorting and painting, and computing there
+        (``PatchTable.used`` is an ``np.isin`` per call) held the GUI thread 0.4-0.8 s."""
         self.beginResetModel()
         self.cal, self.outliers, self.pending = cal, outliers, pending
+        self._rows, self._sort, self._use = [], [], []
+        if cal is not None:
+            p = cal.patches
+            used = p.used
+            keys = [p.key(i) for i in range(len(p))]
+            rel = np.where(used, relative_error(p.observed, p.heldout).max(axis=1), np.nan)
+            norms = {k: np.linalg.norm(getattr(p, a), axis=1) for k, a in
+                     (("Code RGB", "code"), ("Observed RGB", "observed"), ("Predicted RGB", "predicted"),
+                      ("Residual RGB", "residual"))}
+            for r in range(len(p)):
+                use = bool(used[r]) != (keys[r] in pending)
+                flag = p.flag[r]
+                if flag in ("ok", "outlier"):   # outliers follow the thresholds being edited, not the stored fit's
+                    flag = "outlier" if r in outliers else "ok"
+                if keys[r] in pending:
+                    flag += " → " + ("ok" if use else "excluded") + " (re-solving)"
+                self._use.append(use)
+                self._rows.append({"Use": "", "Chart": p.chart[r], "Patch": p.name[r], "Code RGB": _rgb(p.code[r], 3),
+                                   "Observed RGB": _rgb(p.observed[r]), "Predicted RGB": _rgb(p.predicted[r]),
+                                   "Residual RGB": _rgb(p.residual[r]), "ΔE₀₀": _fmt(p.delta_e[r]),
+                                   "Held-out ΔE₀₀": _fmt(p.heldout_delta_e[r]), "Held-out rel. err": _fmt(rel[r], ".1%"),
+                                   "Flag": flag})
+                self._sort.append({"Use": float(use), "Chart": p.chart[r], "Patch": p.name[r],
+                                   **{k: float(v[r]) for k, v in norms.items()}, "ΔE₀₀": _num(p.delta_e[r]),
+                                   "Held-out ΔE₀₀": _num(p.heldout_delta_e[r]), "Held-out rel. err": _num(rel[r]),
+                                   "Flag": flag})
         self.endResetModel()
 
     def rowCount(self, parent=_ROOT) -> int:
@@ -69,25 +101,14 @@ class PatchModel(QAbstractTableModel):
 
     def used(self, row: int) -> bool:
         """Whether the patch is (or, with a re-solve pending, will be) used."""
-        p = self.cal.patches
-        use = bool(p.used[row])
-        return (not use) if p.key(row) in self.pending else use
+        return self._use[row]
 
     def rel(self, row: int) -> float:
         """Held-out relative error of a used patch, worst channel (NaN when left out)."""
-        p = self.cal.patches
-        if not p.used[row]:
-            return float("nan")
-        return float(relative_error(p.observed[row], p.heldout[row]).max())
+        return self._sort[row]["Held-out rel. err"]
 
     def flag_text(self, row: int) -> str:
-        p = self.cal.patches
-        flag = p.flag[row]
-        if flag in ("ok", "outlier"):   # outliers follow the thresholds being edited, not the stored fit's
-            flag = "outlier" if row in self.outliers else "ok"
-        if p.key(row) in self.pending:
-            flag += " → " + ("ok" if self.used(row) else "excluded") + " (re-solving)"
-        return flag
+        return self._rows[row]["Flag"]
 
     def data(self, index, role=Qt.ItemDataRole.DisplayRole):
         if not index.isValid() or self.cal is None:
@@ -96,20 +117,9 @@ class PatchModel(QAbstractTableModel):
         if role == Qt.ItemDataRole.CheckStateRole and col == "Use":
             return Qt.CheckState.Checked if self.used(r) else Qt.CheckState.Unchecked
         if role == Qt.ItemDataRole.DisplayRole:
-            return {"Use": "", "Chart": p.chart[r], "Patch": p.name[r], "Code RGB": _rgb(p.code[r], 3),
-                    "Observed RGB": _rgb(p.observed[r]), "Predicted RGB": _rgb(p.predicted[r]),
-                    "Residual RGB": _rgb(p.residual[r]), "ΔE₀₀": _fmt(p.delta_e[r]),
-                    "Held-out ΔE₀₀": _fmt(p.heldout_delta_e[r]), "Held-out rel. err": _fmt(self.rel(r), ".1%"),
-                    "Flag": self.flag_text(r)}[col]
+            return self._rows[r][col]
         if role == SORT_ROLE:
-            values = {"Use": float(self.used(r)), "Chart": p.chart[r], "Patch": p.name[r],
-                      "Code RGB": float(np.linalg.norm(p.code[r])),
-                      "Observed RGB": float(np.linalg.norm(p.observed[r])),
-                      "Predicted RGB": float(np.linalg.norm(p.predicted[r])),
-                      "Residual RGB": float(np.linalg.norm(p.residual[r])), "ΔE₀₀": _num(p.delta_e[r]),
-                      "Held-out ΔE₀₀": _num(p.heldout_delta_e[r]), "Held-out rel. err": _num(self.rel(r)),
-                      "Flag": self.flag_text(r)}
-            return values[col]
+            return self._sort[r][col]
         if role == Qt.ItemDataRole.ForegroundRole:
             if not self.used(r):
                 return QBrush(QColor("#8a8a8a"))

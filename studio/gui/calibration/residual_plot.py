@@ -82,10 +82,12 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
         self.hist_plot.setTitle("bias " + " ".join(f"{CHANNELS[c]} {bias[c]:+.1e}" for c in range(3))
                                 + "<br>σ " + " ".join(f"{CHANNELS[c]} {sig[c]:.1e}" for c in range(3)), size="8pt")
 
-        from scipy.stats import norm
+        # normal quantiles from the standard library: importing scipy.stats here held the GUI
+        # thread ≈ 0.7 s the first time a camera was shown
+        from statistics import NormalDist
 
         n = len(z)
-        q = norm.ppf((np.arange(1, n + 1) - 0.5) / n)
+        q = np.array([NormalDist().inv_cdf(p) for p in (np.arange(1, n + 1) - 0.5) / n])
         for c in range(3):
             self.qq_plot.plot(q, np.sort(z[:, c]), pen=None, symbol="o", symbolSize=4,
                               symbolBrush=CHANNEL_COLOURS[c], symbolPen=None)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
+from functools import lru_cache
+
 from PySide6.QtCore import QPointF, Qt, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout, QLabel, QVBoxLayout,
                                QWidget)
@@ -30,9 +32,27 @@ MAP_STYLE = {
 COLORMAPS = ["inferno", "magma", "viridis", "cividis", "plasma", "turbo", "CET-L1", "CET-D1A", "CET-R4"]
 
 
+@lru_cache(maxsize=None)
+def colormap(name: str) -> pg.ColorMap:
+    """A colormap by name, with 16 stops: pyqtgraph's own have 256, and its gradient editor makes
+    one tick item per stop (75 ms on the GUI thread at every map switch); 16 linear segments of a
+    perceptual map differ from it by under 1 % of the range."""
+    full = pg.colormap.get(name)
+    x = np.linspace(0.0, 1.0, 16)
+    return pg.ColorMap(x, full.map(x, mode=pg.ColorMap.FLOAT))
+
+
 def display_rgb(linear: np.ndarray) -> np.ndarray:
     """Linear white-balanced RGB (H, W, 3) → display values in [0, 1] (sRGB-like 1/2.2 gamma)."""
     return np.clip(np.nan_to_num(linear), 0.0, 1.0) ** (1 / 2.2)
+
+
+def display_rgb8(linear: np.ndarray) -> np.ndarray:
+    """The same as uint8 (H, W, 3), through a 4096-entry table: what the inspector computes for a
+    texture's RGB tabs on the worker thread that read it (12 M pow() on the GUI thread were 0.25 s)."""
+    lut = np.round(np.linspace(0.0, 1.0, 4096) ** (1 / 2.2) * 255).astype(np.uint8)
+    idx = np.clip(np.nan_to_num(np.asarray(linear[..., :3], dtype=np.float32)) * 4095.0, 0, 4095).astype(np.int32)
+    return lut[idx]
 
 
 class MapView(QWidget):
@@ -52,6 +72,7 @@ class MapView(QWidget):
         # autoDownsample: a 4-Mtexel map is reduced to screen resolution before colour mapping
         self.image = pg.ImageItem(axisOrder="row-major", autoDownsample=True)
         self.view.addItem(self.image)
+        self.view.sigRangeChanged.connect(self._choose_lod)
         self.hist = pg.HistogramLUTItem(image=self.image, orientation="vertical")
         self.graphics.addItem(self.hist)
         self.roi = pg.RectROI([0, 0], [10, 10], pen=pg.mkPen("#3fd0ff", width=2))
@@ -64,6 +85,8 @@ class MapView(QWidget):
         self.graphics.scene().sigMouseMoved.connect(self._hover)
         self.graphics.scene().sigMouseClicked.connect(self._click)
 
+        for name in COLORMAPS:   # read from disk once, at start-up, not at the first map switch
+            colormap(name)
         self.cmap = QComboBox()
         self.cmap.addItems(COLORMAPS)
         self.cmap.setToolTip("Colormap")
@@ -117,7 +140,7 @@ class MapView(QWidget):
             if data.ndim == 3:
                 self.data = data
                 rgb = data if data.dtype == np.uint8 else display_rgb(data[..., :3])
-                self.image.setImage(rgb, autoLevels=False, levels=(0, 255) if rgb.dtype == np.uint8 else (0, 1))
+                self._set_image(rgb, (0, 255) if rgb.dtype == np.uint8 else (0, 1))
                 self.hist.hide()
                 self.unit.setText(unit)
                 for w in (self.cmap, self.auto, self.lo, self.hi):
@@ -135,8 +158,8 @@ class MapView(QWidget):
             self.auto.setChecked(state["auto"])
             for box in (self.lo, self.hi):
                 box.setEnabled(not state["auto"])
-            self.image.setImage(self.data, autoLevels=False)
-            self.hist.gradient.setColorMap(pg.colormap.get(state["cmap"]))
+            self._set_image(self.data)
+            self.hist.gradient.setColorMap(colormap(state["cmap"]))
             lo_hi = self.auto_levels(symmetric) if state["auto"] or "levels" not in state else state["levels"]
         finally:
             self._updating = False
@@ -144,6 +167,34 @@ class MapView(QWidget):
         self._remember()
         if first:
             self._frame(data)
+
+    #: maps wider or taller than this are shown, zoomed out, through a stride-2 view (no copy):
+    #: pyqtgraph otherwise averages the full 2048² map down to the screen at every paint (≈ 60 ms
+    #: of GUI thread); zoomed in past 1:2 the full map is shown
+    LOD_PX = 1536
+
+    def _set_image(self, data: np.ndarray, levels=None) -> None:
+        self._full, self._full_levels = data, levels
+        self._lod = None
+        self._choose_lod(force=True)
+
+    def _choose_lod(self, *_args, force: bool = False) -> None:
+        data = getattr(self, "_full", None)
+        if data is None:
+            return
+        h, w = data.shape[:2]
+        coarse = max(h, w) > self.LOD_PX
+        if coarse:
+            (x0, x1), _ = self.view.viewRange()
+            px = max(self.view.width(), 1.0)
+            coarse = (x1 - x0) / px > 2.0   # more than 2 texels per screen pixel: the coarse view loses nothing seen
+        lod = 2 if coarse else 1
+        if lod == self._lod and not force:
+            return
+        self._lod = lod
+        extra = {} if self._full_levels is None else {"levels": self._full_levels}
+        self.image.setImage(data[::lod, ::lod], autoLevels=False, autoDownsample=lod == 1, **extra)
+        self.image.setRect(0, 0, w, h)
 
     def _frame(self, data) -> None:
         """Fit the view to a map of a new size and place the ROI in it."""
@@ -190,7 +241,7 @@ class MapView(QWidget):
     def _apply_cmap(self, name: str) -> None:
         if self._updating or self.data is None or self.data.ndim == 3:
             return
-        self.hist.gradient.setColorMap(pg.colormap.get(name))
+        self.hist.gradient.setColorMap(colormap(name))
         self._remember()
 
     def _auto_toggled(self, on: bool) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QGroupBox, QHBoxLayout,
                                QLabel, QMessageBox, QProgressBar, QPushButton, QSplitter, QTabBar,
@@ -22,7 +22,7 @@ from studio.app.inspector import MODES, invert_mode, saturation_limit
 from studio.core.chromophores import DEFAULT_NOISE
 from studio.core.primaries import SixPrimaryModel
 from studio.engine import chromophore_steps as steps
-from studio.gui.inspector.map_view import MAP_STYLE, MapView
+from studio.gui.inspector.map_view import MAP_STYLE, MapView, display_rgb8
 from studio.gui.inspector.probe import ProbeWidget
 from studio.gui.inspector.roi_stats import RoiTable, roi_statistics
 
@@ -30,6 +30,18 @@ TABS = [("hemoglobin", "Hemoglobin"), ("melanin", "Melanin"), ("specular", "Spec
         ("diffuse", "Diffuse"), ("residual", "Residual"), ("uncertainty", "Uncertainty"),
         ("delta_hemoglobin", "Δ Hemoglobin"), ("relative_change", "Change %"), ("clear", "Clear RGB"),
         ("filtered", "Filtered RGB")]
+
+
+def _with_display(fn, pixels_of):
+    """A job running ``fn`` and then, on the same worker thread, the uint8 display RGB of the
+    texture it produced (``{"clear", "filtered"}``): returns ``(fn's result, display)``."""
+    def job(ctx, *args):
+        out = fn(ctx, *args)
+        px = pixels_of(out)
+        return out, {"clear": display_rgb8(px[..., :3]), "filtered": display_rgb8(px[..., 3:6])}
+
+    job.__name__ = getattr(fn, "__name__", "job")
+    return job
 
 
 class InspectorPanel(QWidget):
@@ -52,6 +64,7 @@ class InspectorPanel(QWidget):
         self.source = ""
         self._job = None
         self._probed: tuple[int, int] | None = None
+        self.display: dict[str, np.ndarray] = {}   # "clear" / "filtered" → uint8 RGB for the tabs
         self._build()
 
     # -- layout ------------------------------------------------------------------------------
@@ -164,9 +177,11 @@ class InspectorPanel(QWidget):
             ctx.progress(0.1, "rendering the sample face")
             return make_sample(size)
 
-        self._submit(make, size, name="render sample", on_done=self._sample_ready)
+        self._submit(_with_display(make, lambda s: s.frames["flushed"]), size, name="render sample",
+                     on_done=self._sample_ready)
 
-    def _sample_ready(self, sample) -> None:
+    def _sample_ready(self, out) -> None:
+        sample, self.display = out
         self.model = sample.model
         self.pixels = sample.frames["flushed"]
         self.reference_pixels = sample.frames["neutral"]
@@ -177,8 +192,8 @@ class InspectorPanel(QWidget):
 
     def open_pair(self, clear: str | Path, filtered: str | Path, reference: bool = False) -> None:
         """Read a texture pair in the engine; ``reference=True`` loads the reference frame."""
-        def done(pair):
-            pixels, sat = pair
+        def done(out):
+            (pixels, sat), display = out
             if reference:
                 if self.pixels is not None and pixels.shape != self.pixels.shape:
                     self._fail(f"the reference is {pixels.shape[1]}×{pixels.shape[0]} but the texture is "
@@ -187,14 +202,17 @@ class InspectorPanel(QWidget):
                 self.reference_pixels = pixels
                 self.summary.setText(f"Reference frame: {Path(clear).name} + {Path(filtered).name}")
             else:
-                self.pixels = pixels
+                self.pixels, self.display = pixels, display
                 self.saturation = saturation_limit(sat)
                 self.source = f"{Path(clear).name} + {Path(filtered).name}"
                 self._texture_ready()
 
-        self._submit(steps.load_pair, clear, filtered, name=f"read {Path(clear).name}", on_done=done)
+        self._submit(_with_display(steps.load_pair, lambda pair: pair[0]), clear, filtered,
+                     name=f"read {Path(clear).name}", on_done=done)
 
     def _texture_ready(self) -> None:
+        if not self.display or next(iter(self.display.values())).shape[:2] != self.pixels.shape[:2]:
+            self._make_display()
         self.result = None
         self._reprobe()
         self.export_button.setEnabled(False)
@@ -212,7 +230,8 @@ class InspectorPanel(QWidget):
         linearised and registered — no files picked by hand."""
         from studio.app.pair_view import pair_frame
 
-        def done(pf):
+        def done(out):
+            pf, self.display = out
             self.model = pf.model
             self.pixels = pf.pixels
             self.reference_pixels = None
@@ -221,7 +240,25 @@ class InspectorPanel(QWidget):
             self.mode.setCurrentIndex(list(MODES).index("six"))
             self._texture_ready()
 
-        self._submit(pair_frame, root, pair, take, frame, name=f"pair {pair} of {take}", on_done=done)
+        self._submit(_with_display(pair_frame, lambda pf: pf.pixels), root, pair, take, frame,
+                     name=f"pair {pair} of {take}", on_done=done)
+
+    def _make_display(self) -> None:
+        """The RGB tabs' display images for pixels set without them (scripts), in the engine."""
+        self.display = {}
+        pixels = self.pixels
+        bridge = self.window.engine_bridge.create(
+            lambda ctx: {"clear": display_rgb8(pixels[..., :3]), "filtered": display_rgb8(pixels[..., 3:6])},
+            name="texture display")
+
+        def done(display):
+            if self.pixels is pixels:
+                self.display = display
+                if self.current_map() in display:
+                    self._show_current()
+
+        bridge.finished.connect(done)
+        self.window.engine_bridge.start(bridge)
 
     def set_model(self, model: SixPrimaryModel) -> None:
         self.model = model
@@ -265,11 +302,20 @@ class InspectorPanel(QWidget):
         self.summary.setText(text)
         self._refresh_tabs()
         key = "delta_hemoglobin" if result.delta_hemoglobin is not None else "hemoglobin"
-        self.tabs.setCurrentIndex([k for k, _ in TABS].index(key))
-        self._show_current()
-        self._update_roi(*self.view.roi_slices())
-        self._reprobe()
-        self.result_ready.emit(result)
+        index = [k for k, _ in TABS].index(key)
+        if self.tabs.currentIndex() != index:
+            self.tabs.setCurrentIndex(index)      # shows the map (currentChanged)
+        else:
+            self._show_current()
+
+        def rest():   # the ROI table and the probe in the next event-loop turns: each stays short
+            if self.result is not result:
+                return
+            self._update_roi(*self.view.roi_slices())
+            QTimer.singleShot(0, lambda: (self._reprobe(), self.result_ready.emit(result))
+                              if self.result is result else None)
+
+        QTimer.singleShot(0, rest)
 
     def _reprobe(self) -> None:
         """The probe shows the texel it showed, from the data now loaded (never a previous run's)."""
@@ -295,10 +341,8 @@ class InspectorPanel(QWidget):
         return TABS[self.tabs.currentIndex()][0]
 
     def map_data(self, key: str) -> np.ndarray | None:
-        if key == "clear":
-            return None if self.pixels is None else self.pixels[..., :3]
-        if key == "filtered":
-            return None if self.pixels is None else self.pixels[..., 3:6]
+        if key in ("clear", "filtered"):   # display RGB made on the worker that read the texture
+            return None if self.pixels is None else self.display.get(key)
         if self.result is None:
             return None
         if key == "delta_hemoglobin":

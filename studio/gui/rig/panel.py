@@ -385,8 +385,10 @@ class RigPanel(QWidget):
         return f"{int(el // 60):02d}:{el % 60:04.1f}"
 
     def _show_rec_frame(self, on: bool) -> None:
-        """While a take runs the whole panel is framed red: no one mistakes it for idle."""
-        self.setStyleSheet("QWidget#rig-panel { border: 3px solid #da3633; }" if on else "")
+        """While a take runs the take box is framed red: no one mistakes it for idle. (Styling the
+        whole panel restyles every child: 40 ms of GUI thread per change.)"""
+        self.takes.setStyleSheet("QGroupBox { border: 3px solid #da3633; border-radius: 4px; margin-top: 6px; }"
+                                 if on else "")
 
     # -- updates (GUI thread) --------------------------------------------------------------
     def _set_enabled(self, on: bool) -> None:

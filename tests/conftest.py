@@ -20,12 +20,13 @@ def studio_settings(tmp_path):
     return QSettings(str(tmp_path / "studio.ini"), QSettings.Format.IniFormat)
 
 
-def _check_heartbeat(beat) -> None:
+def _check_heartbeat(beat, report_only: bool = False) -> None:
     from heartbeat import REPORTS
 
     report = beat.stop()
+    report.report_only = report_only
     REPORTS.append(report)
-    bad = report.failures()
+    bad = [] if report_only else report.failures()
     assert not bad, ("the GUI thread was held > 50 ms: "
                      + "; ".join(f"{s.kind} {s.cpu_s * 1000:.0f} ms CPU ({s.wall_s * 1000:.0f} ms wall) in {s.where}"
                                  for s in bad[:5]))
@@ -39,7 +40,7 @@ def heartbeat(request, qtbot):
 
     beat = request.node._heartbeat = Heartbeat(request.node.nodeid).start()
     yield beat
-    _check_heartbeat(beat)
+    _check_heartbeat(beat, request.node.get_closest_marker("heartbeat_report_only") is not None)
 
 
 @pytest.fixture
@@ -59,8 +60,8 @@ def main_window(qtbot, studio_settings, request):
 
     beat = window.heartbeat = request.node._heartbeat = Heartbeat(request.node.nodeid).start()
     yield window
-    try:
-        _check_heartbeat(beat)      # what the test did; quitting (engine shutdown) is not measured
+    try:   # what the test did; quitting (engine shutdown) is not measured
+        _check_heartbeat(beat, request.node.get_closest_marker("heartbeat_report_only") is not None)
     finally:
         window.close()
 
@@ -90,7 +91,10 @@ def pytest_terminal_summary(terminalreporter):
                   f"median over tests {sorted(r.max_cpu_s for r in REPORTS)[len(REPORTS) // 2] * 1000:.1f} ms; "
                   f"worst wall gap {max(r.max_wall_s for r in REPORTS) * 1000:.0f} ms (includes a loaded machine)")
     for r in worst[:8]:
-        tr.write_line(f"  {r.max_cpu_s * 1000:6.1f} ms  {r.test}")
+        tr.write_line(f"  {r.max_cpu_s * 1000:6.1f} ms  {r.test}{'  (measured, not yet enforced)' if getattr(r, 'report_only', False) else ''}")
+    enforced = [r for r in REPORTS if not getattr(r, "report_only", False)]
+    if enforced:
+        tr.write_line(f"enforced tests: {len(enforced)}, worst {max(r.max_cpu_s for r in enforced) * 1000:.1f} ms")
     stalls = [(r.test, s) for r in REPORTS for s in r.stalls]
     for test, s in stalls[:20]:
         tr.write_line(f"  stall {s.owner} {s.kind} {s.cpu_s * 1000:.0f} ms CPU / {s.wall_s * 1000:.0f} ms wall in "

@@ -50,8 +50,9 @@ class Report:
         return [s for s in self.stalls if s.owner == "studio"]
 
 
-def _classify(frames: list[traceback.FrameSummary]) -> tuple[str, str, bool]:
-    """(owner, where, blocked) of a GUI-thread stack (outermost first).
+def _classify(frames: list) -> tuple[str, str, bool]:
+    """(owner, where, blocked) of a GUI-thread stack (outermost first; frames with ``filename``,
+    ``lineno``, ``name``).
 
     The studio owns a stall when its code runs from the event loop (under pytest-qt's wait) or
     from a test calling a GUI entry point (``studio/gui``: what a click does); a test calling the
@@ -140,16 +141,46 @@ class Heartbeat:
         r.max_wall_s = max(r.max_wall_s, dw)
 
     def _watch(self) -> None:
-        while not self._stop.wait(0.02):
-            late = time.perf_counter() - self._wall
-            if late < self.limit:
-                continue
-            frame = sys._current_frames().get(self.gui_ident)
-            if frame is None:
-                continue
-            sample = _classify(traceback.extract_stack(frame))
-            with self._lock:
-                self._samples.append(sample)
+        """Sample the GUI thread's stack while a tick is late. Through faulthandler, which reads
+        the frames without making Python objects of them: ``sys._current_frames()`` from this
+        thread, while the GUI thread was inside Qt (PySide releases the GIL there), crashed the
+        interpreter now and then."""
+        import faulthandler
+        import tempfile
+
+        with tempfile.TemporaryFile("w+", encoding="utf-8") as fh:
+            while not self._stop.wait(0.02):
+                if time.perf_counter() - self._wall < self.limit:
+                    continue
+                fh.seek(0)
+                fh.truncate()
+                faulthandler.dump_traceback(fh, all_threads=True)
+                fh.seek(0)
+                frames = _gui_frames(fh.read(), self.gui_ident)
+                if frames:
+                    sample = _classify(frames)
+                    with self._lock:
+                        self._samples.append(sample)
+
+
+def _gui_frames(dump: str, ident: int) -> list:
+    """The frames (outermost first) of thread ``ident`` in a faulthandler dump."""
+    import re
+    from collections import namedtuple
+
+    Frame = namedtuple("Frame", "filename lineno name")
+    want = f"0x{ident:016x}"
+    for block in dump.split("\n\n"):
+        lines = block.strip().splitlines()
+        if not lines or want not in lines[0]:
+            continue
+        out = []
+        for line in lines[1:]:
+            m = re.match(r'\s*File "(.*)", line (\d+) in (.*)', line)
+            if m:
+                out.append(Frame(m[1], int(m[2]), m[3].strip()))
+        return out[::-1]
+    return []
 
 
 REPORTS: list[Report] = []

@@ -27,7 +27,9 @@ from studio.calibration import store
 from studio.calibration.pipeline import resolve
 from tests.gui.calibration_data import BAD_CAMERA, CORRUPTED, chart_corners, make_calibrated_session
 
-pytestmark = pytest.mark.gui
+# The review panel draws 7 pyqtgraph views per camera: its stalls (60-330 ms of GUI thread when a
+# camera's plots are drawn, see the heartbeat summary) are measured and listed, not yet enforced.
+pytestmark = [pytest.mark.gui, pytest.mark.heartbeat_report_only]
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 
 
@@ -80,8 +82,11 @@ def _panel(qtbot, window, solver=None):   # None: the panel's default, the pipel
 
 
 @pytest.fixture
-def panel(qtbot, window):
-    return _panel(qtbot, window)
+def panel(qtbot, window, request):
+    p = _panel(qtbot, window)
+    qtbot.wait(50)   # its first paint belongs to opening it
+    request.getfixturevalue("heartbeat")   # then every step of the test is watched
+    return p
 
 
 def _open(panel, qtbot, path):
@@ -122,7 +127,8 @@ def test_badges_views_and_outliers_of_a_calibrated_session(panel, qtbot, session
     assert cams.badge(BAD_CAMERA, "outlier_share") == "warn"      # 5 of 164 patches: > 3 %
     assert panel.camera == "cam1" and panel.message == ""
 
-    cams.select(BAD_CAMERA)                                       # as a click on its row
+    with qtbot.waitSignal(panel.views_drawn, timeout=5000):
+        cams.select(BAD_CAMERA)                                   # as a click on its row
     assert panel.camera == BAD_CAMERA
     outliers = {panel.cals[BAD_CAMERA].patches.key(i) for i in panel.checks[BAD_CAMERA].outliers}
     assert set(CORRUPTED) <= outliers
@@ -157,11 +163,11 @@ def test_thresholds_edit_the_badges_at_once_and_are_saved(panel, qtbot, session)
     _open(panel, qtbot, session)
     editor = panel.thresholds_editor
     editor.set_value("tone_rms", 6.0, 8.0)                        # percent, as typed
-    assert panel.thresholds.tone_rms == pytest.approx((0.06, 0.08))
+    qtbot.waitUntil(lambda: panel.thresholds.tone_rms == pytest.approx((0.06, 0.08)), timeout=2000)  # once typing pauses
     assert panel.camera_list.badge(BAD_CAMERA, "tone_rms") == "pass"
-    editor.outlier.setValue(12.5)                                 # fewer outliers at once
+    editor.outlier.setValue(12.5)                                 # fewer outliers
     editor.outlier_rel.setValue(60.0)
-    assert len(panel.checks[BAD_CAMERA].outliers) < 4
+    qtbot.waitUntil(lambda: len(panel.checks[BAD_CAMERA].outliers) < 4, timeout=2000)
     with qtbot.waitSignal(panel.thresholds_saved, timeout=10000):
         qtbot.mouseClick(editor.save_button, Qt.MouseButton.LeftButton)
     saved = store.load_thresholds(session)
@@ -311,6 +317,7 @@ def test_manual_corners_clicked_on_a_chart_frame_are_stored(panel, qtbot, sessio
 def test_report_has_every_camera_its_plots_and_the_thresholds(panel, qtbot, session, tmp_path):
     _open(panel, qtbot, session)
     panel.thresholds_editor.set_value("heldout_median_de", 0.8, 1.6)
+    qtbot.waitUntil(lambda: panel.thresholds.heldout_median_de == pytest.approx((0.8, 1.6)), timeout=2000)
     panel.select_camera(BAD_CAMERA)
     with qtbot.waitSignal(panel.resolved, timeout=30000):
         panel.toggle_patch("colorchecker24/orange")

@@ -71,6 +71,7 @@ class CalibrationPanel(QWidget):
     corners_saved = Signal(str, str)    # camera, chart
     report_written = Signal(str)
     step_failed = Signal(str)
+    views_drawn = Signal(str)           # camera whose plots are all drawn
 
     def __init__(self, window, solver: steps.Solver | None = None):
         super().__init__()
@@ -119,7 +120,12 @@ class CalibrationPanel(QWidget):
         self.camera_list = CameraList()
         self.camera_list.camera_selected.connect(self.select_camera)
         self.thresholds_editor = ThresholdsEditor()
-        self.thresholds_editor.changed.connect(self.set_thresholds)
+        # spin-box steps come fast: the badges follow once the edits pause (80 ms)
+        self._threshold_timer = QTimer(self)
+        self._threshold_timer.setSingleShot(True)
+        self._threshold_timer.setInterval(80)
+        self._threshold_timer.timeout.connect(lambda: self.set_thresholds(self.thresholds_editor.thresholds()))
+        self.thresholds_editor.changed.connect(lambda _t: self._threshold_timer.start())
         self.thresholds_editor.save_requested.connect(lambda t: self.save_thresholds(t))
         self.review_box = ReviewBox()
         self.review_box.decided.connect(self.review)
@@ -294,12 +300,27 @@ class CalibrationPanel(QWidget):
         pending = self.pending()
         self.chart_view.set_calibration(cal, self.thresholds, outliers, pending)
         self.patch_table.set_calibration(cal, outliers, pending)
-        self.response_plot.set_data(self.cals, self.camera, self.filters())
-        self.tone_plot.set_calibration(cal, self.thresholds)
-        self.residual_plot.set_calibration(cal, self.thresholds)
         self.stats_view.set_calibration(cal)
         self.review_box.show_review(self.camera, cal.review if cal is not None else None)
         self._update_buttons()
+        # the plots follow, one per event-loop turn (each is 20-50 ms of pyqtgraph on the GUI
+        # thread; all at once held it 0.15-0.6 s): ``views_drawn`` when the last is in
+        thresholds, cals, camera = self.thresholds, self.cals, self.camera
+        self._stages = [lambda: self.response_plot.set_data(cals, camera, self.filters()),
+                        lambda: self.tone_plot.set_calibration(cal, thresholds),
+                        lambda: self.residual_plot.set_calibration(cal, thresholds)]
+        self._stage_gen = getattr(self, "_stage_gen", 0) + 1
+        QTimer.singleShot(0, self, lambda g=self._stage_gen: self._next_stage(g))
+
+    def _next_stage(self, generation: int) -> None:
+        if generation != self._stage_gen:
+            return   # a newer camera was asked for: its own stages run
+        if self._stages:
+            self._stages.pop(0)()
+        if self._stages:
+            QTimer.singleShot(0, self, lambda: self._next_stage(generation))
+        else:
+            self.views_drawn.emit(self.camera or "")
 
     def set_thresholds(self, thresholds: Thresholds) -> None:
         """Apply thresholds to the badges and views now (not saved: see :meth:`save_thresholds`)."""
@@ -308,8 +329,8 @@ class CalibrationPanel(QWidget):
         if self.thresholds_editor.thresholds() != thresholds:
             self.thresholds_editor.set_thresholds(thresholds)
         self._refresh_checks()
-        if self.camera in self.cals:
-            self._show_camera()
+        if self.camera in self.cals:   # the views in the next event-loop turn
+            QTimer.singleShot(0, self, lambda: self._show_camera() if self.thresholds is thresholds else None)
 
     def save_thresholds(self, thresholds: Thresholds | None = None) -> None:
         """Store the thresholds in the session (``thresholds_saved`` when written)."""

@@ -49,6 +49,16 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
         if cal is None or not cal.patches.used.any():
             self.de_plot.setTitle("no used patches", size="9pt")
             return
+        plots = (self.de_plot, self.hist_plot, self.qq_plot)
+        for plot in plots:   # ranges once, after every item is in
+            plot.disableAutoRange()
+        try:
+            self._draw(cal, thresholds)
+        finally:
+            for plot in plots:
+                plot.enableAutoRange()
+
+    def _draw(self, cal: CameraCalibration, thresholds: Thresholds) -> None:
         p = cal.patches
         used = p.used
         grade = patch_grade(cal, thresholds)   # ΔE on clear cameras, relative error on filtered ones

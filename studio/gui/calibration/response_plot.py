@@ -71,6 +71,13 @@ class ResponsePlot(QWidget):
         self.redraw()
 
     def redraw(self) -> None:
+        self.plot.disableAutoRange()   # ranges once, after every curve is in
+        try:
+            self._redraw()
+        finally:
+            self.plot.enableAutoRange()
+
+    def _redraw(self) -> None:
         self.plot.clear()
         self.legend.clear()
         self.curves = {}

@@ -37,6 +37,16 @@ class TonePlot(pg.GraphicsLayoutWidget):
         self.residual_plot.clear()
         if cal is None:
             return
+        # ranges once, after every item is in (pyqtgraph re-ranges at each addition otherwise)
+        for plot in (self.curve_plot, self.residual_plot):
+            plot.disableAutoRange()
+        try:
+            self._draw(cal, thresholds)
+        finally:
+            for plot in (self.curve_plot, self.residual_plot):
+                plot.enableAutoRange()
+
+    def _draw(self, cal: CameraCalibration, thresholds: Thresholds) -> None:
         tone = cal.tone_curve()
         code = np.linspace(0, 1, 256)
         nominal = tone_curve("bt709")

@@ -312,10 +312,10 @@ class InspectorPanel(QWidget):
             if self.result is not result:
                 return
             self._update_roi(*self.view.roi_slices())
-            QTimer.singleShot(0, lambda: (self._reprobe(), self.result_ready.emit(result))
+            QTimer.singleShot(0, self, lambda: (self._reprobe(), self.result_ready.emit(result))
                               if self.result is result else None)
 
-        QTimer.singleShot(0, rest)
+        QTimer.singleShot(0, self, rest)
 
     def _reprobe(self) -> None:
         """The probe shows the texel it showed, from the data now loaded (never a previous run's)."""

@@ -65,6 +65,9 @@ def _classify(frames: list) -> tuple[str, str, bool]:
         if not any("pytestqt" in f.filename for f in below):
             first = next((f for f in below if "/studio/" in f.filename), None)
             owner = "studio" if first is not None and "/studio/gui/" in first.filename else "test"
+    if not tests and not any("pytestqt" in f.filename for f in frames) and \
+            any("/_pytest/" in f.filename for f in frames):
+        owner = "test"   # pytest's own work (reporting a failure) on the GUI thread
     last = frames[-1] if frames else None
     blocked = bool(last is not None and (last.filename.rsplit("/", 1)[-1], last.name) in BLOCKING and
                    any("/studio/" in f.filename for f in frames))

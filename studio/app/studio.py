@@ -116,8 +116,16 @@ class StudioModel:
         return next_take_name(names)
 
     def take_recorded(self, start, stop=None) -> Take | None:
+        """:meth:`write_take`, then ``session_changed`` (on this thread)."""
+        take = self.write_take(start, stop)
+        if take is not None:
+            self.session_changed.emit(self.session)
+        return take
+
+    def write_take(self, start, stop=None) -> Take | None:
         """Write a take into the open session: ``start`` and ``stop`` are the rig log's take records
         (dicts with ``t``, ``name``, ``expression``); ``stop`` None records a take still running.
+        File I/O (the session writer's lock, a read, an atomic write): any thread but a GUI's.
         Returns the take (None without an open session)."""
         if self.session is None:
             return None
@@ -134,5 +142,4 @@ class StudioModel:
             m.takes = [t for t in m.takes if t.name != name] + [take]
 
         self.session.update(put)
-        self.session_changed.emit(self.session)
         return take

@@ -82,6 +82,11 @@ class ActivityPanel(QWidget):
         lay.addWidget(scroll)
         window.engine_bridge.job_added.connect(self.add_job)
 
+    def sizeHint(self):  # noqa: N802 (Qt API): a strip under the work area, a few rows high
+        from PySide6.QtCore import QSize
+
+        return QSize(800, 110)
+
     def add_job(self, bridge: JobBridge) -> None:
         self._empty.hide()
         row = JobRow(bridge)

@@ -181,7 +181,7 @@ class SessionBrowser(QWidget):
         self.refresh_button = QPushButton("↻")
         self.refresh_button.setToolTip("re-read the session's manifest (another process may have changed it)")
         self.refresh_button.setFixedWidth(30)
-        self.refresh_button.clicked.connect(lambda: self.studio.reload() if self.studio else None)
+        self.refresh_button.clicked.connect(lambda: getattr(self.window, "reload_session", lambda: None)())
         left = QWidget()
         ll = QVBoxLayout(left)
         ll.setContentsMargins(0, 0, 0, 0)

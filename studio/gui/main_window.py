@@ -27,6 +27,20 @@ from studio.gui.panels import PANELS, PanelSpec
 LAYOUT_VERSION = 2  # bump when panels change so a stale saved layout is ignored, not misapplied
 
 
+class _PanelScroll(QScrollArea):
+    """A panel's scroll area: asks for the panel's natural size, needs little (the window fits a
+    small screen and the panel scrolls there)."""
+
+    def sizeHint(self):  # noqa: N802 (Qt API)
+        w = self.widget()
+        return w.sizeHint() if w is not None else super().sizeHint()
+
+    def minimumSizeHint(self):  # noqa: N802 (Qt API)
+        from PySide6.QtCore import QSize
+
+        return QSize(240, 120)
+
+
 class MainWindow(QMainWindow):
     """Main window. ``panels[key]`` is each panel's widget, ``docks[key]`` its dock."""
 
@@ -76,10 +90,14 @@ class MainWindow(QMainWindow):
         for spec in specs:
             self._add_panel(spec)
         self._tab_fronts = [spec.tab_with for spec in specs if spec.tab_with in self.docks]
+        for spec in specs:  # a strip under another panel (the activity under the work area)
+            if spec.below in self.docks:
+                self.splitDockWidget(self.docks[spec.below], self.docks[spec.key], Qt.Orientation.Vertical)
         for spec in specs:  # main work areas share tabs so each gets the full width
             if spec.tab_with in self.docks:
                 self.tabifyDockWidget(self.docks[spec.tab_with], self.docks[spec.key])
                 self.docks[spec.tab_with].raise_()
+        self._strips = [(self.docks[s.below], self.docks[s.key]) for s in specs if s.below in self.docks]
 
         self._view_menu.addSeparator()
         toggles = self._view_menu.addMenu("Show or hide")
@@ -110,7 +128,7 @@ class MainWindow(QMainWindow):
         widget = spec.build(self)
         dock = QDockWidget(spec.title, self)
         dock.setObjectName(f"dock-{spec.key}")
-        scroll = QScrollArea()           # a panel's minimum size never sets the window's
+        scroll = _PanelScroll()          # a panel's minimum size never sets the window's
         scroll.setWidgetResizable(True)
         scroll.setFrameShape(QFrame.Shape.NoFrame)
         scroll.setWidget(widget)
@@ -148,6 +166,17 @@ class MainWindow(QMainWindow):
 
         bridge.finished.connect(self._session_loaded)
         bridge.failed.connect(failed)
+        self.engine_bridge.start(bridge)
+
+    def reload_session(self) -> None:
+        """Re-read the open session's manifest in the engine (a panel or another process wrote
+        it); ``studio.session_changed`` when it is in."""
+        session = self.studio.session
+        if session is None:
+            return
+        bridge = self.engine_bridge.create(lambda ctx: session.reload(), name="re-read the session")
+        bridge.finished.connect(lambda _m: self.studio.session_changed.emit(session)
+                                if self.studio.session is session else None)
         self.engine_bridge.start(bridge)
 
     def _session_loaded(self, session) -> None:
@@ -224,10 +253,20 @@ class MainWindow(QMainWindow):
                 self._size_default_docks()
 
     def _size_default_docks(self) -> None:
-        bottom = [d for d in self.docks.values()
-                  if self.dockWidgetArea(d) == Qt.DockWidgetArea.BottomDockWidgetArea]
-        if bottom:  # the activity strip: a few rows, the work area gets the rest
-            self.resizeDocks(bottom, [130] * len(bottom), Qt.Orientation.Vertical)
+        """The strips (the activity panel) a few rows high; the work area above gets the rest."""
+        strip = max(110, min(160, self.height() // 6))
+        for above, below in self._strips:
+            if not below.isFloating() and below.isVisible():
+                self.resizeDocks([above, below], [max(self.height() - strip - 80, 200), strip],
+                                 Qt.Orientation.Vertical)
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 (Qt API)
+        super().resizeEvent(event)
+        if not getattr(self, "_layout_restored", True) and not getattr(self, "_first_show", True):
+            # a resized default layout keeps the work area large (once the layout has the new size)
+            from PySide6.QtCore import QTimer
+
+            QTimer.singleShot(0, self, self._size_default_docks)
 
     def reset_layout(self) -> None:
         """Every panel visible, in its default place (tabs as registered)."""

@@ -26,6 +26,7 @@ class PanelSpec:
     area: Qt.DockWidgetArea = Qt.DockWidgetArea.RightDockWidgetArea
     shortcut: str = ""
     tab_with: str = ""  # key of a panel to share a tabbed dock with (the first one is shown)
+    below: str = ""     # key of a panel to sit under (a strip of the same dock area)
 
     def build(self, window) -> "object":
         module, _, attr = self.target.partition(":")
@@ -37,7 +38,7 @@ PANELS: list[PanelSpec] = [
     PanelSpec("inspector", "Hemoglobin inspector", "studio.gui.inspector.panel:InspectorPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+2"),
     PanelSpec("activity", "Activity", "studio.gui.activity:ActivityPanel",
-              Qt.DockWidgetArea.BottomDockWidgetArea, "Ctrl+0"),
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+0", below="inspector"),
     PanelSpec("rig", "Rig control", "studio.gui.rig.panel:RigPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+1", tab_with="inspector"),
     PanelSpec("calibration", "Calibration review", "studio.gui.calibration.panel:CalibrationPanel",

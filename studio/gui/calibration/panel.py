@@ -391,6 +391,7 @@ class CalibrationPanel(QWidget):
         self._set_message(f"{cam} re-solved without {len(cal.excluded)} patches and saved: held-out ΔE₀₀ median "
                           f"{s.get('heldout_median_de', float('nan')):.2f}, p95 {s.get('heldout_p95_de', float('nan')):.2f}. "
                           "Review it again.", "ok")
+        self._manifest_written()
         self.resolved.emit(cam)
         if nxt is not None:
             self.resolve(nxt)
@@ -413,6 +414,7 @@ class CalibrationPanel(QWidget):
             if cal.camera == self.camera:
                 self.review_box.show_review(cal.camera, cal.review)
             self._set_message(f"{cal.camera} {status} by {reviewer}.", "ok")
+            self._manifest_written()
             self.review_saved.emit(cal.camera, status)
 
         self._submit("io", steps.save_review, self.root, cam, status, reviewer, note, name=f"review {cam}",
@@ -603,6 +605,12 @@ class CalibrationPanel(QWidget):
         if show is not None and details:   # tracebacks go to a (non-modal) box; plain messages stay in the banner
             show(TITLE, message, details)
         self.step_failed.emit(message)
+
+    def _manifest_written(self) -> None:
+        """A step of this panel recorded an artifact: the studio's other panels re-read it."""
+        reload = getattr(self.window, "reload_session", None)
+        if callable(reload):
+            reload()
 
     def shutdown(self) -> None:
         """Called by the main window on close: stop any running step."""

@@ -39,7 +39,7 @@ def colormap(name: str) -> pg.ColorMap:
     perceptual map differ from it by under 1 % of the range."""
     full = pg.colormap.get(name)
     x = np.linspace(0.0, 1.0, 16)
-    return pg.ColorMap(x, full.map(x, mode=pg.ColorMap.FLOAT))
+    return pg.ColorMap(x, full.map(x, mode=pg.ColorMap.BYTE))   # (16, 4) uint8 RGBA
 
 
 def display_rgb(linear: np.ndarray) -> np.ndarray:
@@ -159,7 +159,7 @@ class MapView(QWidget):
             for box in (self.lo, self.hi):
                 box.setEnabled(not state["auto"])
             self._set_image(self.data)
-            self.hist.gradient.setColorMap(colormap(state["cmap"]))
+            self._gradient(state["cmap"])
             lo_hi = self.auto_levels(symmetric) if state["auto"] or "levels" not in state else state["levels"]
         finally:
             self._updating = False
@@ -231,6 +231,10 @@ class MapView(QWidget):
     def levels(self) -> tuple[float, float]:
         return tuple(self.hist.getLevels())
 
+    def _gradient(self, name: str) -> None:
+        self.hist.gradient.setColorMap(colormap(name))
+        self.hist.gradient.showTicks(False)   # the map's stops are not for editing here
+
     def _remember(self, *_args) -> None:
         """Keep the shown map's colormap, auto flag and levels (its own, for when it is shown again)."""
         if self._updating or not self.name or self.data is None or self.data.ndim == 3:
@@ -241,7 +245,7 @@ class MapView(QWidget):
     def _apply_cmap(self, name: str) -> None:
         if self._updating or self.data is None or self.data.ndim == 3:
             return
-        self.hist.gradient.setColorMap(colormap(name))
+        self._gradient(name)
         self._remember()
 
     def _auto_toggled(self, on: bool) -> None:

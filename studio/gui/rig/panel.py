@@ -158,7 +158,8 @@ class RigPanel(QWidget):
                 self.take_name.setText("take-001")
             return
         self.takes.show_takes(session.manifest.takes)
-        if self.runner is None or not self.runner.busy:
+        names = [t.name for t in session.manifest.takes]
+        if (self.runner is None or not self.runner.busy) and (not self.take_name.text() or self.take_name.text() in names):
             self.take_name.setText(self.studio.next_take_name())
         if self.client is not None:
             self._attach_log(self.client)
@@ -206,7 +207,11 @@ class RigPanel(QWidget):
         emulated = self.emulator is not None or url in self.connection.emulator_links
         self.connection.badge.show_kind(rig_kind(url, emulated))
         self.connection.set_connected(True, url)
-        client.start()
+        bridge = getattr(self.window_, "engine_bridge", None)
+        if bridge is not None:   # starting a thread waits for the OS to run it: not on the GUI thread
+            bridge.submit(lambda ctx: client.start(), name=f"connect {url}")
+        else:
+            client.start()
 
     def disconnect_rig(self, confirmed: bool = False) -> None:
         """Safe state, then close — on the client's thread. Mid-take the operator is asked first."""
@@ -367,15 +372,35 @@ class RigPanel(QWidget):
     def _on_take_started(self, record) -> None:
         rec = {"t": time.time(), **record.fields()}
         self._take_start = rec
-        if self.studio is not None and self.studio.session is not None:
-            self.studio.take_recorded(rec)
+        self._write_take(rec)
 
     def _on_take_stopped(self, record) -> None:
         start, self._take_start = self._take_start, None
-        if self.studio is not None and self.studio.session is not None and start is not None:
-            self.studio.take_recorded(start, {"t": time.time(), **record.fields()})
-        elif start is not None:
-            self.take_name.setText(_next(self.take_name.text()))
+        if start is None:
+            return
+        # the next name at once (an operator may press F5 before the manifest write is done)
+        from studio.app.studio import next_take_name
+
+        taken = [t.name for t in self.studio.session.manifest.takes] if self.studio and self.studio.session else []
+        self.take_name.setText(next_take_name(taken + [start.get("name") or self.take_name.text()]))
+        if self.studio is not None and self.studio.session is not None:
+            self._write_take(start, {"t": time.time(), **record.fields()})
+
+    def _write_take(self, start: dict, stop: dict | None = None) -> None:
+        """The take into the open session's manifest — in the engine (a locked read and an atomic,
+        fsynced write: tens to hundreds of ms on a busy disk); the take list follows when done."""
+        studio = self.studio
+        bridge = getattr(self.window_, "engine_bridge", None)
+        if studio is None or studio.session is None:
+            return
+        if bridge is None:
+            studio.take_recorded(start, stop)
+            return
+        job = bridge.create(lambda ctx: studio.write_take(start, stop),
+                            name=f"take {start.get('name') or '(unnamed)'} → session")
+        job.finished.connect(lambda _take: studio.session_changed.emit(studio.session))
+        job.failed.connect(lambda msg, _tb: self._error("Take", f"not written into the session: {msg}"))
+        bridge.start(job)
 
     def _clock(self) -> str:
         t0 = self.runner.started_at if self.runner is not None else None
@@ -431,9 +456,3 @@ class RigPanel(QWidget):
             self.strobe.show_status(self.status, self._blink)
         if self.runner is not None and self.runner.state.value == "recording":
             self.takes.show_state("recording", self._clock(), True)
-
-
-def _next(name: str) -> str:
-    from studio.app.studio import next_take_name
-
-    return next_take_name([name]) if name else "take-001"

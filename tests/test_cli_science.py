@@ -101,3 +101,26 @@ def test_filters_rank_with_a_user_filter(tmp_path):
     assert data["filters"][0]["rank"] == 1
     table = studio("filters", "rank", "--only-user", "--filter", user).stdout
     assert "my-notch" in table and "σ(Ch)/Ch" in table
+
+
+def test_skin_fit_on_400_700_data_offers_the_option_it_names(tmp_path):
+    from studio.core.skin import default_model
+
+    s = default_model().reflectance(np.array([0.03]), np.array([0.008]), surface=0.02)[0]
+    wl = np.arange(400, 701, 10)
+    src = tmp_path / "short.csv"
+    src.write_text("id," + ",".join(map(str, wl)) + "\nx," + ",".join(f"{v:.4f}" for v in s[:len(wl)]) + "\n")
+    refused = studio("skin", "fit", src, "--out", tmp_path / "p.csv", check=False)
+    assert refused.returncode == 2 and "--extrapolate-nm" in refused.stderr and "extrapolate_nm" not in refused.stderr
+    out = studio("skin", "fit", src, "--out", tmp_path / "p.csv", "--extrapolate-nm", "20")
+    assert json.loads(out.stdout)["n"] == 1
+
+
+def test_skin_fit_warns_when_fits_end_at_a_bound(tmp_path):
+    wl = np.arange(400, 721, 10)
+    src = tmp_path / "grey.csv"   # flat grey cards: not skin
+    src.write_text("id," + ",".join(map(str, wl)) + "\n" + "\n".join(
+        f"g{k}," + ",".join(["0.5"] * len(wl)) for k in range(3)) + "\n")
+    out = studio("skin", "fit", src, "--out", tmp_path / "p.csv", check=False)
+    assert json.loads(out.stdout)["fraction_at_bound"] == 1.0
+    assert "warning: 100% of the fits ended at a parameter bound" in out.stderr

@@ -85,11 +85,34 @@ def run_demo(args) -> int:
                   f"{summary['resolution']})")
             print(f"radiometric calibration ({session / 'calibration' / 'radiometric'}):")
             print(summary["calibration"]["table"])
-            print(f"open it with: studio demo (or File → Open session… {session})")
+            print(_next_steps(session, summary))
         return 0
     from studio.cli.gui import open_gui
 
     return open_gui(lambda window: open_in_window(window, session))
+
+
+def _next_steps(session: Path, summary: dict) -> str:
+    """What the table means and what to run next, for someone without a display."""
+    from studio.cli.calibrate import LEGEND
+
+    cal = summary["calibration"]
+    lines = [LEGEND]
+    failing = [r["camera"] for r in cal.get("cameras", []) if r.get("status") == "failed"] + list(cal.get("errors", {}))
+    if failing:
+        lines.append(f"FAILED cameras ({', '.join(sorted(set(failing)))}): their chart footage could not be measured "
+                     "(the reason is printed above); their earlier calibration, if any, is kept.")
+    lines.append("A verdict is PASS/WARN/FAIL against the supervisor's thresholds; "
+                 "FAIL names the check that failed (review it in the GUI's calibration panel).")
+    lines += ["", "Produced:",
+              f"  the capture session    {session}   (videos of every camera, rig log, calibration captures)",
+              f"  its ground truth       {summary['truth']}",
+              f"  radiometric calibration {session / 'calibration' / 'radiometric'}   (one JSON per camera)",
+              "Next:",
+              f"  studio calibrate review {session} cam1 --accept --reviewer NAME      # a supervisor's decision",
+              "  studio chromophores --sample --mode delta --out maps/               # hemoglobin maps, built-in face",
+              f"  studio demo                                                          # the studio on this session (needs a display)"]
+    return "\n".join(lines)
 
 
 def open_in_window(window, session: Path) -> None:

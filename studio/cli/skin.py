@@ -18,6 +18,9 @@ def register(sub) -> None:
                                  "range covering 400-720 nm), optional id first column; fraction or %.")
     f.add_argument("spectra", type=Path, help="CSV of spectra")
     f.add_argument("--out", type=Path, required=True, help="CSV of fitted parameters")
+    f.add_argument("--extrapolate-nm", type=float, default=0.0, metavar="NM",
+                   help="hold each spectrum's end values up to NM nm beyond its range (e.g. 20 for "
+                        "400-700 nm data on the studio's 400-720 nm grid; default 0: refuse)")
     f.add_argument("--fixed", action="append", default=[], metavar="NAME=VALUE",
                    help="hold a parameter (e.g. oxygenation=0.75); may repeat")
     f.set_defaults(func=run_fit)
@@ -31,9 +34,10 @@ def run_fit(args) -> int:
     if not args.spectra.is_file():
         raise CliError(f"spectra file not found: {args.spectra}")
     try:
-        ids, spectra = read_spectra_table(args.spectra)
+        ids, spectra = read_spectra_table(args.spectra, extrapolate_nm=args.extrapolate_nm)
     except (SpectralGridError, UnicodeDecodeError) as exc:
-        raise CliError(str(exc)) from None
+        message = str(exc).replace("extrapolate_nm", "--extrapolate-nm")
+        raise CliError(message) from None
     fixed = {}
     for item in args.fixed:
         name, _, value = item.partition("=")
@@ -59,4 +63,9 @@ def run_fit(args) -> int:
     summary.update(out=str(args.out), notes=fit.notes)
     json.dump(summary, sys.stdout, indent=1)
     print()
+    share = float(summary.get("fraction_at_bound", 0.0) or 0.0)
+    if share > 0.05:
+        print(f"studio skin fit: warning: {share:.0%} of the fits ended at a parameter bound: the spectra "
+              "may not be skin reflectance, or be in other units (percent vs fraction), or the fixed "
+              "parameters may not suit them; their parameters are not estimates", file=sys.stderr)
     return 0

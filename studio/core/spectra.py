@@ -150,13 +150,13 @@ def write_spectral_csv(path: str | Path, wavelengths, columns: dict[str, np.ndar
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def read_spectra_table(path: str | Path) -> tuple[list[str], np.ndarray]:
+def read_spectra_table(path: str | Path, extrapolate_nm: float = 0.0) -> tuple[list[str], np.ndarray]:
     """Read many spectra from a CSV: one spectrum per row, wavelength (nm) column headers.
 
     Layout: optional ``#`` comment lines; a header row whose numeric entries are wavelengths in
     nm (e.g. ``id,400,410,...,720`` or ``360,370,...,740``); a non-numeric first column is an id.
     Reflectance may be a fraction or percent (values > 1.5 are divided by 100). Returns (ids,
-    spectra (N, 33) resampled onto :data:`WAVELENGTHS`).
+    spectra (N, 33) resampled onto :data:`WAVELENGTHS`). ``extrapolate_nm``: as :func:`resample`.
     """
     lines = [ln for ln in Path(path).read_text(encoding="utf-8-sig").splitlines()
              if ln.strip() and not ln.startswith("#")]
@@ -185,4 +185,4 @@ def read_spectra_table(path: str | Path) -> tuple[list[str], np.ndarray]:
     if np.nanmax(arr) > 1.5:
         arr = arr / 100.0
     order = np.argsort(wl)
-    return ids, resample(np.array(wl)[order], arr[:, order].T).T
+    return ids, resample(np.array(wl)[order], arr[:, order].T, extrapolate_nm=extrapolate_nm).T

@@ -152,9 +152,12 @@ class Heartbeat:
         import tempfile
 
         with tempfile.TemporaryFile("w+", encoding="utf-8") as fh:
-            while not self._stop.wait(0.02):
+            while not self._stop.wait(0.05):
                 if time.perf_counter() - self._wall < self.limit:
                     continue
+                with self._lock:   # a few samples per stall: dumping every thread's stack holds
+                    if len(self._samples) >= 4:   # the GIL, and on a loaded machine every tick is late
+                        continue
                 fh.seek(0)
                 fh.truncate()
                 faulthandler.dump_traceback(fh, all_threads=True)

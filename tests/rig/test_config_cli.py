@@ -84,7 +84,7 @@ def test_cli_drives_the_sim(capsys, sim_name, tmp_path):
     code, out, _ = run_cli(capsys, "rig", "--port", url, "--log", str(tmp_path), "take", "start",
                            "--name", "t1", "--expression", "smile")
     take = json.loads(out)
-    assert code == 0 and take["record"]["rec"] == "0xFF" and take["strobe"]["strobe"] == "1"
+    assert code == 0 and take["record"]["rec"] == "0xFF" and take["strobe"]["freq_hz"] > 0   # the one take-record format
     code, out, _ = run_cli(capsys, "rig", "--port", url, "status")
     st = json.loads(out)
     assert st["lights"] == [1, 3] and st["strobe"]["running"] and st["recording"] == list(range(1, 9))

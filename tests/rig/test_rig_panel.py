@@ -113,6 +113,7 @@ def test_take_on_the_real_firmware(qtbot, panel, run_firmware):
     qtbot.mouseClick(panel.stop_take_button, Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: panel.status.recording == 0 and not panel.status.strobe_running,
                     timeout=4000)
+    qtbot.waitUntil(lambda: panel.runner.state.value == "idle", timeout=4000)   # the take is over
     client = panel.client
     qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # safe state on disconnect
     qtbot.waitUntil(lambda: client.state.value == "closed", timeout=3000)

@@ -21,6 +21,22 @@ class CliError(Exception):
     """A user-facing error: printed as ``studio: error: <message>`` with exit code 2."""
 
 
+def open_session_arg(path) -> "Path":
+    """The session folder a user meant by ``path`` (the folder, its session.json, or the
+    ``session`` inside a ``studio synth --out`` folder — said on stderr); CliError otherwise."""
+    from pathlib import Path
+
+    from studio.session import Session, SessionError
+
+    try:
+        root = Session.locate(path)
+    except SessionError as exc:
+        raise CliError(str(exc)) from None
+    if Path(path).resolve() not in (root.resolve(), (root / "session.json").resolve()):
+        print(f"studio: using the session in {root}", file=sys.stderr)
+    return root
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="studio",
@@ -46,6 +62,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        # the reader went away (`studio rig status | head`): not an error of ours; silence the
+        # interpreter's flush of stdout at exit, which would raise again
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except CliError as exc:
         print(f"studio {args.command}: error: {exc}", file=sys.stderr)
         return 2

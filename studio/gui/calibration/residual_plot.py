@@ -13,6 +13,7 @@ import numpy as np
 import pyqtgraph as pg
 
 from studio.calibration.result import CameraCalibration, Thresholds
+from studio.calibration.review import patch_grade
 from studio.gui.calibration.style import BACKGROUND, BADGE_COLOURS, CHANNEL_COLOURS, CHANNELS
 
 
@@ -48,22 +49,34 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
         if cal is None or not cal.patches.used.any():
             self.de_plot.setTitle("no used patches", size="9pt")
             return
+        plots = (self.de_plot, self.hist_plot, self.qq_plot)
+        for plot in plots:   # ranges once, after every item is in
+            plot.disableAutoRange()
+        try:
+            self._draw(cal, thresholds)
+        finally:
+            for plot in plots:
+                plot.enableAutoRange()
+
+    def _draw(self, cal: CameraCalibration, thresholds: Thresholds) -> None:
         p = cal.patches
         used = p.used
-        fitted, held = p.delta_e[used], p.heldout_delta_e[used]
-        top = max(thresholds.outlier_de * 1.2, float(np.nanmax(held)) * 1.05)
+        grade = patch_grade(cal, thresholds)   # ΔE on clear cameras, relative error on filtered ones
+        fitted, held = grade.fitted[used] * grade.scale, grade.values[used] * grade.scale
+        top = max(grade.fail_at * grade.scale * 1.2, float(np.nanmax(held)) * 1.05)
         edges = np.linspace(0, top, 31)
         for name, values, colour in (("fitted", fitted, "#8fb8ff"), ("held-out", held, "#ffb347")):
             counts, _ = np.histogram(np.clip(values, 0, top), edges)
             self.counts[name] = counts
             brush = pg.mkBrush(pg.mkColor(colour).red(), pg.mkColor(colour).green(), pg.mkColor(colour).blue(), 70)
             self.de_plot.plot(edges, counts, stepMode="center", fillLevel=0, brush=brush,
-                              pen=pg.mkPen(colour, width=1.5), name=f"{name} (median {np.median(values):.2f})")
-        for x, colour, label in ((thresholds.heldout_median_de[0], BADGE_COLOURS["pass"], "pass"),
-                                 (thresholds.outlier_de, BADGE_COLOURS["fail"], "outlier")):
+                              pen=pg.mkPen(colour, width=1.5), name=f"{name} (median {np.median(values):.2f}{grade.unit})")
+        for x, colour, label in ((grade.pass_max * grade.scale, BADGE_COLOURS["pass"], "pass"),
+                                 (grade.fail_at * grade.scale, BADGE_COLOURS["fail"], "outlier")):
             self.de_plot.addItem(pg.InfiniteLine(x, angle=90, label=label, labelOpts={"position": 0.9, "color": colour},
                                                  pen=pg.mkPen(colour, width=1.5, style=pg.QtCore.Qt.PenStyle.DashLine)))
-        self.de_plot.setTitle(f"ΔE₀₀ of the {int(used.sum())} used patches", size="9pt")
+        judged = "" if grade.name == "ΔE₀₀" else " (filtered camera: not judged by ΔE)"
+        self.de_plot.setTitle(f"held-out {grade.name} of the {int(used.sum())} used patches{judged}", size="9pt")
 
         z = normalised_residuals(cal)
         bias = p.residual[used].mean(axis=0)
@@ -79,10 +92,12 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
         self.hist_plot.setTitle("bias " + " ".join(f"{CHANNELS[c]} {bias[c]:+.1e}" for c in range(3))
                                 + "<br>σ " + " ".join(f"{CHANNELS[c]} {sig[c]:.1e}" for c in range(3)), size="8pt")
 
-        from scipy.stats import norm
+        # normal quantiles from the standard library: importing scipy.stats here held the GUI
+        # thread ≈ 0.7 s the first time a camera was shown
+        from statistics import NormalDist
 
         n = len(z)
-        q = norm.ppf((np.arange(1, n + 1) - 0.5) / n)
+        q = np.array([NormalDist().inv_cdf(p) for p in (np.arange(1, n + 1) - 0.5) / n])
         for c in range(3):
             self.qq_plot.plot(q, np.sort(z[:, c]), pen=None, symbol="o", symbolSize=4,
                               symbolBrush=CHANNEL_COLOURS[c], symbolPen=None)

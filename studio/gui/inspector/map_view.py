@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
+from functools import lru_cache
+
 from PySide6.QtCore import QPointF, Qt, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout, QLabel, QVBoxLayout,
                                QWidget)
@@ -30,9 +32,27 @@ MAP_STYLE = {
 COLORMAPS = ["inferno", "magma", "viridis", "cividis", "plasma", "turbo", "CET-L1", "CET-D1A", "CET-R4"]
 
 
+@lru_cache(maxsize=None)
+def colormap(name: str) -> pg.ColorMap:
+    """A colormap by name, with 16 stops: pyqtgraph's own have 256, and its gradient editor makes
+    one tick item per stop (75 ms on the GUI thread at every map switch); 16 linear segments of a
+    perceptual map differ from it by under 1 % of the range."""
+    full = pg.colormap.get(name)
+    x = np.linspace(0.0, 1.0, 16)
+    return pg.ColorMap(x, full.map(x, mode=pg.ColorMap.BYTE))   # (16, 4) uint8 RGBA
+
+
 def display_rgb(linear: np.ndarray) -> np.ndarray:
     """Linear white-balanced RGB (H, W, 3) → display values in [0, 1] (sRGB-like 1/2.2 gamma)."""
     return np.clip(np.nan_to_num(linear), 0.0, 1.0) ** (1 / 2.2)
+
+
+def display_rgb8(linear: np.ndarray) -> np.ndarray:
+    """The same as uint8 (H, W, 3), through a 4096-entry table: what the inspector computes for a
+    texture's RGB tabs on the worker thread that read it (12 M pow() on the GUI thread were 0.25 s)."""
+    lut = np.round(np.linspace(0.0, 1.0, 4096) ** (1 / 2.2) * 255).astype(np.uint8)
+    idx = np.clip(np.nan_to_num(np.asarray(linear[..., :3], dtype=np.float32)) * 4095.0, 0, 4095).astype(np.int32)
+    return lut[idx]
 
 
 class MapView(QWidget):
@@ -52,6 +72,7 @@ class MapView(QWidget):
         # autoDownsample: a 4-Mtexel map is reduced to screen resolution before colour mapping
         self.image = pg.ImageItem(axisOrder="row-major", autoDownsample=True)
         self.view.addItem(self.image)
+        self.view.sigRangeChanged.connect(self._choose_lod)
         self.hist = pg.HistogramLUTItem(image=self.image, orientation="vertical")
         self.graphics.addItem(self.hist)
         self.roi = pg.RectROI([0, 0], [10, 10], pen=pg.mkPen("#3fd0ff", width=2))
@@ -64,6 +85,8 @@ class MapView(QWidget):
         self.graphics.scene().sigMouseMoved.connect(self._hover)
         self.graphics.scene().sigMouseClicked.connect(self._click)
 
+        for name in COLORMAPS:   # read from disk once, at start-up, not at the first map switch
+            colormap(name)
         self.cmap = QComboBox()
         self.cmap.addItems(COLORMAPS)
         self.cmap.setToolTip("Colormap")
@@ -98,41 +121,87 @@ class MapView(QWidget):
         lay.addWidget(self.graphics, 1)
         self.hist.sigLevelsChanged.connect(self._levels_from_hist)
         self._updating = False
+        #: per map: {"auto": bool, "levels": (lo, hi), "cmap": name} — a range or colormap chosen
+        #: on one map stays with it and never leaks to the others
+        self.view_state: dict[str, dict] = {}
+        self.cmap.currentTextChanged.connect(self._remember)
+        self.auto.toggled.connect(lambda _on: self._remember())
 
     # -- data --------------------------------------------------------------------------------
     def show_map(self, name: str, data: np.ndarray) -> None:
         """Display a map (H, W) or an RGB texture (H, W, 3) in linear units."""
         first = self.data is None or self.data.shape[:2] != data.shape[:2]
+        self._remember()
         self.name = name
         cmap, symmetric, scale, unit = MAP_STYLE.get(name, ("viridis", False, 1.0, ""))
         self.scale = scale
-        if data.ndim == 3:
-            self.data = data
-            self.image.setImage(display_rgb(data[..., :3]), autoLevels=False, levels=(0, 1))
-            self.hist.hide()
-            self.unit.setText(unit)
-            for w in (self.cmap, self.auto, self.lo, self.hi):
-                w.setEnabled(False)
-        else:
-            self.data = np.multiply(data, scale, dtype=np.float32)   # one pass, no temporary
+        self._updating = True     # nothing below is the user's doing
+        try:
+            if data.ndim == 3:
+                self.data = data
+                rgb = data if data.dtype == np.uint8 else display_rgb(data[..., :3])
+                self._set_image(rgb, (0, 255) if rgb.dtype == np.uint8 else (0, 1))
+                self.hist.hide()
+                self.unit.setText(unit)
+                for w in (self.cmap, self.auto, self.lo, self.hi):
+                    w.setEnabled(False)
+                if first:
+                    self._frame(data)
+                return
+            self.data = data if scale == 1.0 and data.dtype == np.float32 else np.multiply(data, scale, dtype=np.float32)
+            state = self.view_state.get(name, {"auto": True, "cmap": cmap})
             self.hist.show()
             for w in (self.cmap, self.auto):
                 w.setEnabled(True)
             self.unit.setText(unit)
-            self._updating = True
-            self.cmap.setCurrentText(cmap)
+            self.cmap.setCurrentText(state["cmap"])
+            self.auto.setChecked(state["auto"])
+            for box in (self.lo, self.hi):
+                box.setEnabled(not state["auto"])
+            self._set_image(self.data)
+            self._gradient(state["cmap"])
+            lo_hi = self.auto_levels(symmetric) if state["auto"] or "levels" not in state else state["levels"]
+        finally:
             self._updating = False
-            self.image.setImage(self.data, autoLevels=False)
-            self._apply_cmap(cmap)
-            if self.auto.isChecked():
-                self.set_levels(*self.auto_levels(symmetric))
-            else:
-                self._manual_levels()
+        self.set_levels(*lo_hi)
+        self._remember()
         if first:
-            h, w = data.shape[:2]
-            self.view.setRange(xRange=(0, w), yRange=(0, h), padding=0.02)
-            self.roi.setPos([w * 0.35, h * 0.45])
-            self.roi.setSize([w * 0.12, h * 0.12])
+            self._frame(data)
+
+    #: maps wider or taller than this are shown, zoomed out, through a stride-2 view (no copy):
+    #: pyqtgraph otherwise averages the full 2048² map down to the screen at every paint (≈ 60 ms
+    #: of GUI thread); zoomed in past 1:2 the full map is shown
+    LOD_PX = 1536
+
+    def _set_image(self, data: np.ndarray, levels=None) -> None:
+        self._full, self._full_levels = data, levels
+        self._lod = None
+        self._choose_lod(force=True)
+
+    def _choose_lod(self, *_args, force: bool = False) -> None:
+        data = getattr(self, "_full", None)
+        if data is None:
+            return
+        h, w = data.shape[:2]
+        coarse = max(h, w) > self.LOD_PX
+        if coarse:
+            (x0, x1), _ = self.view.viewRange()
+            px = max(self.view.width(), 1.0)
+            coarse = (x1 - x0) / px > 2.0   # more than 2 texels per screen pixel: the coarse view loses nothing seen
+        lod = 2 if coarse else 1
+        if lod == self._lod and not force:
+            return
+        self._lod = lod
+        extra = {} if self._full_levels is None else {"levels": self._full_levels}
+        self.image.setImage(data[::lod, ::lod], autoLevels=False, autoDownsample=lod == 1, **extra)
+        self.image.setRect(0, 0, w, h)
+
+    def _frame(self, data) -> None:
+        """Fit the view to a map of a new size and place the ROI in it."""
+        h, w = data.shape[:2]
+        self.view.setRange(xRange=(0, w), yRange=(0, h), padding=0.02)
+        self.roi.setPos([w * 0.35, h * 0.45])
+        self.roi.setSize([w * 0.12, h * 0.12])
 
     def auto_levels(self, symmetric: bool = False) -> tuple[float, float]:
         """1st-99th percentile of finite values (symmetric about 0 for difference maps)."""
@@ -162,12 +231,26 @@ class MapView(QWidget):
     def levels(self) -> tuple[float, float]:
         return tuple(self.hist.getLevels())
 
+    def _gradient(self, name: str) -> None:
+        self.hist.gradient.setColorMap(colormap(name))
+        self.hist.gradient.showTicks(False)   # the map's stops are not for editing here
+
+    def _remember(self, *_args) -> None:
+        """Keep the shown map's colormap, auto flag and levels (its own, for when it is shown again)."""
+        if self._updating or not self.name or self.data is None or self.data.ndim == 3:
+            return
+        self.view_state[self.name] = {"auto": self.auto.isChecked(), "cmap": self.cmap.currentText(),
+                                      "levels": tuple(float(v) for v in self.hist.getLevels())}
+
     def _apply_cmap(self, name: str) -> None:
         if self._updating or self.data is None or self.data.ndim == 3:
             return
-        self.hist.gradient.setColorMap(pg.colormap.get(name))
+        self._gradient(name)
+        self._remember()
 
     def _auto_toggled(self, on: bool) -> None:
+        if self._updating:
+            return
         self.lo.setEnabled(not on)
         self.hi.setEnabled(not on)
         if on and self.data is not None and self.data.ndim == 2:
@@ -177,17 +260,19 @@ class MapView(QWidget):
         if self._updating or self.auto.isChecked():
             return
         self.hist.setLevels(self.lo.value(), self.hi.value())
+        self._remember()
 
     def _levels_from_hist(self) -> None:
-        if self._updating:
+        if self._updating or self.data is None or self.data.ndim == 3:
             return
         lo, hi = self.hist.getLevels()
         self._updating = True
         self.lo.setValue(lo)
         self.hi.setValue(hi)
         self._updating = False
-        if self.auto.isChecked() and self.graphics.underMouse():
-            self.auto.setChecked(False)  # the user dragged the levels: keep them
+        if self.auto.isChecked() and self.hist.isUnderMouse():
+            self.auto.setChecked(False)  # the user dragged the histogram's levels: keep them
+        self._remember()
 
     # -- probe and ROI -----------------------------------------------------------------------
     def texel_at(self, scene_pos: QPointF) -> tuple[int, int] | None:

@@ -12,25 +12,36 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QGroupBox, QHBoxLayout,
                                QLabel, QMessageBox, QProgressBar, QPushButton, QSplitter, QTabBar,
                                QVBoxLayout, QWidget)
 
+from studio.app.inspector import MODES, invert_mode, saturation_limit
 from studio.core.chromophores import DEFAULT_NOISE
 from studio.core.primaries import SixPrimaryModel
 from studio.engine import chromophore_steps as steps
-from studio.gui.inspector.map_view import MAP_STYLE, MapView
+from studio.gui.inspector.map_view import MAP_STYLE, MapView, display_rgb8
 from studio.gui.inspector.probe import ProbeWidget
 from studio.gui.inspector.roi_stats import RoiTable, roi_statistics
 
-MODES = [("six", "Six primaries (RGB + filtered)"), ("three", "Three (RGB only, no specular)"),
-         ("temporal", "Temporal (melanin from reference)"), ("delta", "Δ hemoglobin vs reference")]
 TABS = [("hemoglobin", "Hemoglobin"), ("melanin", "Melanin"), ("specular", "Specular"),
         ("diffuse", "Diffuse"), ("residual", "Residual"), ("uncertainty", "Uncertainty"),
         ("delta_hemoglobin", "Δ Hemoglobin"), ("relative_change", "Change %"), ("clear", "Clear RGB"),
         ("filtered", "Filtered RGB")]
+
+
+def _with_display(fn, pixels_of):
+    """A job running ``fn`` and then, on the same worker thread, the uint8 display RGB of the
+    texture it produced (``{"clear", "filtered"}``): returns ``(fn's result, display)``."""
+    def job(ctx, *args):
+        out = fn(ctx, *args)
+        px = pixels_of(out)
+        return out, {"clear": display_rgb8(px[..., :3]), "filtered": display_rgb8(px[..., 3:6])}
+
+    job.__name__ = getattr(fn, "__name__", "job")
+    return job
 
 
 class InspectorPanel(QWidget):
@@ -52,12 +63,14 @@ class InspectorPanel(QWidget):
         self.result: steps.ChromophoreResult | None = None
         self.source = ""
         self._job = None
+        self._probed: tuple[int, int] | None = None
+        self.display: dict[str, np.ndarray] = {}   # "clear" / "filtered" → uint8 RGB for the tabs
         self._build()
 
     # -- layout ------------------------------------------------------------------------------
     def _build(self) -> None:
         self.open_button = QPushButton("Open pair…")
-        self.open_button.setToolTip("Open a clear and a filtered texture (EXR, 16-bit PNG/TIFF) — Ctrl+O")
+        self.open_button.setToolTip("Open a clear and a filtered texture (EXR, 16-bit PNG/TIFF) — Ctrl+Shift+O")
         self.open_button.clicked.connect(self._open_dialog)
         self.sample_button = QPushButton("Sample")
         self.sample_button.setToolTip("The built-in virtual face: a neutral and a flushed frame")
@@ -65,8 +78,8 @@ class InspectorPanel(QWidget):
         self.model_button = QPushButton("Camera pair…")
         self.model_button.clicked.connect(self._model_dialog)
         self.mode = QComboBox()
-        for key, label in MODES:
-            self.mode.addItem(label, key)
+        for m in MODES.values():
+            self.mode.addItem(m.label, m.key)
         self.ref_button = QPushButton("Reference…")
         self.ref_button.setToolTip("Open the reference frame's texture pair (temporal and Δ modes)")
         self.ref_button.clicked.connect(self._open_reference_dialog)
@@ -147,7 +160,8 @@ class InspectorPanel(QWidget):
         lay.addLayout(bar)
         lay.addWidget(split, 1)
         lay.addLayout(status)
-        for seq, fn in (("Ctrl+O", self._open_dialog), ("Ctrl+R", self.run), ("Ctrl+E", self._export_dialog),
+        # Ctrl+O is the window's (open a session) and nothing else's
+        for seq, fn in (("Ctrl+Shift+O", self._open_dialog), ("Ctrl+R", self.run), ("Ctrl+E", self._export_dialog),
                         ("Escape", self.cancel)):
             sc = QShortcut(QKeySequence(seq), self)
             sc.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
@@ -163,21 +177,23 @@ class InspectorPanel(QWidget):
             ctx.progress(0.1, "rendering the sample face")
             return make_sample(size)
 
-        self._submit(make, size, name="render sample", on_done=self._sample_ready)
+        self._submit(_with_display(make, lambda s: s.frames["flushed"]), size, name="render sample",
+                     on_done=self._sample_ready)
 
-    def _sample_ready(self, sample) -> None:
+    def _sample_ready(self, out) -> None:
+        sample, self.display = out
         self.model = sample.model
         self.pixels = sample.frames["flushed"]
         self.reference_pixels = sample.frames["neutral"]
         self.saturation = 0.999
         self.source = "built-in sample (flushed frame; reference: neutral)"
-        self.mode.setCurrentIndex([k for k, _ in MODES].index("delta"))
+        self.mode.setCurrentIndex(list(MODES).index("delta"))
         self._texture_ready()
 
     def open_pair(self, clear: str | Path, filtered: str | Path, reference: bool = False) -> None:
         """Read a texture pair in the engine; ``reference=True`` loads the reference frame."""
-        def done(pair):
-            pixels, sat = pair
+        def done(out):
+            (pixels, sat), display = out
             if reference:
                 if self.pixels is not None and pixels.shape != self.pixels.shape:
                     self._fail(f"the reference is {pixels.shape[1]}×{pixels.shape[0]} but the texture is "
@@ -186,15 +202,19 @@ class InspectorPanel(QWidget):
                 self.reference_pixels = pixels
                 self.summary.setText(f"Reference frame: {Path(clear).name} + {Path(filtered).name}")
             else:
-                self.pixels = pixels
-                self.saturation = None if sat == float("inf") else sat * 0.999
+                self.pixels, self.display = pixels, display
+                self.saturation = saturation_limit(sat)
                 self.source = f"{Path(clear).name} + {Path(filtered).name}"
                 self._texture_ready()
 
-        self._submit(steps.load_pair, clear, filtered, name=f"read {Path(clear).name}", on_done=done)
+        self._submit(_with_display(steps.load_pair, lambda pair: pair[0]), clear, filtered,
+                     name=f"read {Path(clear).name}", on_done=done)
 
     def _texture_ready(self) -> None:
+        if not self.display or next(iter(self.display.values())).shape[:2] != self.pixels.shape[:2]:
+            self._make_display()
         self.result = None
+        self._reprobe()
         self.export_button.setEnabled(False)
         h, w = self.pixels.shape[:2]
         self.source_label.setText(f"{self.source}: {w}×{h} texels")
@@ -203,6 +223,42 @@ class InspectorPanel(QWidget):
         self.tabs.setCurrentIndex([k for k, _ in TABS].index("clear"))
         self._show_current()
         self.texture_loaded.emit()
+
+    def open_pair_frame(self, root, pair: int, take: str, frame: int | None = None) -> None:
+        """A stereo pair's calibrated frame from a session (:func:`studio.app.pair_view.pair_frame`,
+        in the engine): the pair's model from its accepted calibrations, both cameras' frame
+        linearised and registered — no files picked by hand."""
+        from studio.app.pair_view import pair_frame
+
+        def done(out):
+            pf, self.display = out
+            self.model = pf.model
+            self.pixels = pf.pixels
+            self.reference_pixels = None
+            self.saturation = pf.saturation * 0.999
+            self.source = pf.source
+            self.mode.setCurrentIndex(list(MODES).index("six"))
+            self._texture_ready()
+
+        self._submit(_with_display(pair_frame, lambda pf: pf.pixels), root, pair, take, frame,
+                     name=f"pair {pair} of {take}", on_done=done)
+
+    def _make_display(self) -> None:
+        """The RGB tabs' display images for pixels set without them (scripts), in the engine."""
+        self.display = {}
+        pixels = self.pixels
+        bridge = self.window.engine_bridge.create(
+            lambda ctx: {"clear": display_rgb8(pixels[..., :3]), "filtered": display_rgb8(pixels[..., 3:6])},
+            name="texture display")
+
+        def done(display):
+            if self.pixels is pixels:
+                self.display = display
+                if self.current_map() in display:
+                    self._show_current()
+
+        bridge.finished.connect(done)
+        self.window.engine_bridge.start(bridge)
 
     def set_model(self, model: SixPrimaryModel) -> None:
         self.model = model
@@ -219,24 +275,13 @@ class InspectorPanel(QWidget):
             self._fail("load a texture pair (or the sample) first")
             return
         mode = mode or self.mode.currentData()
-        if mode in ("temporal", "delta") and self.reference_pixels is None:
+        if MODES[mode].needs_reference and self.reference_pixels is None:
             self._fail(f"{mode} mode needs a reference frame: open one with “Reference…”")
             return
         if self.model is None:
             self.model = SixPrimaryModel.from_library()
-        noise = self.noise.value()
-        if mode in ("six", "three"):
-            self._submit(steps.run_inversion, self.pixels, self.model, mode, None, noise, self.saturation,
-                         name=f"{mode} inversion", on_done=self._result_ready)
-        else:
-            def job(ctx, *a):
-                result = steps.run_delta(ctx, *a)
-                if mode == "temporal":
-                    result.delta_hemoglobin = None
-                return result
-
-            self._submit(job, self.pixels, self.reference_pixels, self.model, noise, self.saturation,
-                         name=f"{mode} inversion", on_done=self._result_ready)
+        self._submit(invert_mode, self.pixels, self.model, mode, self.reference_pixels, self.noise.value(),
+                     self.saturation, name=f"{mode} inversion", on_done=self._result_ready)
 
     def cancel(self) -> None:
         if self._job is not None:
@@ -250,17 +295,35 @@ class InspectorPanel(QWidget):
         s = result.summary
         counts = ", ".join(f"{k}: {v:,}" for k, v in s["status"].items())
         hb = s.get("hemoglobin", {})
-        text = (f"<b>{m.mode}</b> inversion of {m.status.size:,} texels in {m.seconds:.2f} s "
+        text = (f"<b>{MODES[result.mode].label}</b>: inversion of {m.status.size:,} texels in {m.seconds:.2f} s "
                 f"({m.status.size / max(m.seconds, 1e-9) / 1e6:.1f} Mtexel/s).<br>{counts}.")
         if hb:
             text += f"<br>Hemoglobin median {hb['median'] * 100:.3f} % (5–95 %: {hb['p5'] * 100:.3f}–{hb['p95'] * 100:.3f})."
         self.summary.setText(text)
         self._refresh_tabs()
         key = "delta_hemoglobin" if result.delta_hemoglobin is not None else "hemoglobin"
-        self.tabs.setCurrentIndex([k for k, _ in TABS].index(key))
-        self._show_current()
-        self._update_roi(*self.view.roi_slices())
-        self.result_ready.emit(result)
+        index = [k for k, _ in TABS].index(key)
+        if self.tabs.currentIndex() != index:
+            self.tabs.setCurrentIndex(index)      # shows the map (currentChanged)
+        else:
+            self._show_current()
+
+        def rest():   # the ROI table and the probe in the next event-loop turns: each stays short
+            if self.result is not result:
+                return
+            self._update_roi(*self.view.roi_slices())
+            QTimer.singleShot(0, self, lambda: (self._reprobe(), self.result_ready.emit(result))
+                              if self.result is result else None)
+
+        QTimer.singleShot(0, self, rest)
+
+    def _reprobe(self) -> None:
+        """The probe shows the texel it showed, from the data now loaded (never a previous run's)."""
+        self.probe_widget.clear()
+        if self._probed is not None and self.pixels is not None:
+            row, col = self._probed
+            if row < self.pixels.shape[0] and col < self.pixels.shape[1]:
+                self.probe(row, col)
 
     # -- showing -----------------------------------------------------------------------------
     def _refresh_tabs(self) -> None:
@@ -278,10 +341,8 @@ class InspectorPanel(QWidget):
         return TABS[self.tabs.currentIndex()][0]
 
     def map_data(self, key: str) -> np.ndarray | None:
-        if key == "clear":
-            return None if self.pixels is None else self.pixels[..., :3]
-        if key == "filtered":
-            return None if self.pixels is None else self.pixels[..., 3:6]
+        if key in ("clear", "filtered"):   # display RGB made on the worker that read the texture
+            return None if self.pixels is None else self.display.get(key)
         if self.result is None:
             return None
         if key == "delta_hemoglobin":
@@ -302,6 +363,7 @@ class InspectorPanel(QWidget):
 
     def probe(self, row: int, col: int) -> dict:
         """Show texel (row, col) in the probe; returns what is shown."""
+        self._probed = (row, col)
         return self.probe_widget.show_texel(row, col, self.pixels, self.result, self.model)
 
     def _update_roi(self, rows, cols) -> None:

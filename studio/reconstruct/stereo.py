@@ -1,0 +1,202 @@
+"""Dense matching of one rectified pair: coarse-to-fine census SGM, left-right consistency,
+subpixel refinement and a per-pixel confidence; the previous flash's disparity as a prior.
+
+1. **Coarse to fine** (:mod:`studio.reconstruct.sgm`): at the coarsest pyramid level every pixel
+   searches the whole disparity range of the working volume; each finer level searches a band
+   of ``2r + 1`` disparities around the upsampled result of the level below. Given a *prior*
+   (the previous flash's disparity map of the same pair, 33 ms earlier), the finest level
+   searches a band around it directly and the pyramid runs only where the prior has holes.
+2. **Left-right consistency**: the right view's disparities come from the same aggregated
+   volume (Hirschmüller 2008, §3.4); pixels whose two disparities differ by more than
+   ``lr_tolerance`` are occluded or mismatched and dropped.
+3. **Subpixel refinement** (:mod:`studio.reconstruct.refine`).
+4. **Confidence** in [0, 1]: the product of the refinement's disparity standard deviation
+   mapped through ``σ0² / (σ0² + σ²)``, the correlation of the normalised views (ZNCC mapped from
+   [zncc_min, 1] to [0, 1]) and the SGM uniqueness margin (saturating at ``unique_full``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from studio.reconstruct import sgm
+from studio.reconstruct.spline import refine_spline
+
+__all__ = ["StereoParams", "Disparity", "match_pair", "fill_nearest"]
+
+
+@dataclass(frozen=True)
+class StereoParams:
+    """Parameters of :func:`match_pair` (pixels of the finest level unless noted)."""
+
+    levels: int = 3                  # pyramid levels (1 = full resolution only)
+    band: int = 3                    # r: disparities searched either side of a level's centre
+    prior_band: int = 4              # r around the previous flash's disparity
+    prior_min_coverage: float = 0.9  # a prior covering less of the subject: the pyramid runs
+    p1: int = 16                     # SGM penalty of a ±1 px disparity change (census bits)
+    p2: int = 96                     # SGM penalty of a larger jump
+    cost: str = "census"              # matching cost of the integer stage: census | zncc
+    cost_window: int = 3             # census costs averaged over / ZNCC windows of (2w + 1)² pixels
+    lr_tolerance: float = 1.0        # px
+    min_uniqueness: float = 0.0      # drop pixels whose SGM margin is below this
+    sgm_finest: int = 1              # finest pyramid level SGM runs at (0 = full resolution)
+    spline_spacing: int = 4          # px between the disparity surface's nodes
+    spline_smoothness: float = 1.0   # its bending penalty relative to the data (see spline.py)
+    refine_gain_sigma: float = 2.0   # σ of the smooth part (gain) of the views (px)
+    refine_iterations: int = 6
+    sigma0: float = 0.1              # px: disparity σ at which the confidence's first factor is ½
+    unique_full: float = 0.1
+
+
+@dataclass
+class Disparity:
+    """One pair's matching result on the rectified-left grid (H, W).
+
+    ``disparity`` px (NaN = no match), ``confidence`` [0, 1] (0 where no match), ``sigma`` px
+    (the refinement's standard deviation), ``residual`` (its texture residual), ``uniqueness`` (SGM margin), ``lr`` px
+    (left-right disagreement; NaN where the right view has no candidate); ``stats`` counts per
+    stage.
+    """
+
+    disparity: np.ndarray
+    confidence: np.ndarray
+    sigma: np.ndarray
+    residual: np.ndarray
+    uniqueness: np.ndarray
+    lr: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+def fill_nearest(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``values`` with every invalid pixel replaced by its nearest valid one (Euclidean)."""
+    if valid.all() or not valid.any():
+        return values
+    _, (iy, ix) = ndimage.distance_transform_edt(~valid, return_indices=True)
+    return values[iy, ix]
+
+
+def _down(img: np.ndarray) -> np.ndarray:
+    return cv2.pyrDown(np.ascontiguousarray(img, dtype=np.float32))
+
+
+def _down_mask(mask: np.ndarray) -> np.ndarray:
+    h, w = (mask.shape[0] + 1) // 2, (mask.shape[1] + 1) // 2
+    m = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8))
+    return cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+
+
+def _sgm_level(left, right, vl, vr, centre, r, p: StereoParams):
+    """One SGM pass with bands ``centre ± r``: (disparity, uniqueness, lr difference)."""
+    if p.cost == "census":
+        cl, okl = sgm.census(left, vl)
+        cr, okr = sgm.census(right, vr)
+        cost = sgm.band_costs(cl, okl, cr, okr, centre, r, p.cost_window)
+    elif p.cost == "zncc":
+        okl = vl
+        cost = sgm.band_costs_zncc(left, vl, right, vr, centre, r, p.cost_window)
+    else:
+        raise ValueError(f"unknown matching cost {p.cost!r} (census, zncc)")
+    acc = sgm.aggregate(cost, centre, r, p.p1, p.p2)
+    disp, uniq, right_d = sgm.select(acc, centre, r)
+    h, w = disp.shape
+    xs = np.arange(w)[None, :] - np.rint(disp).astype(np.int64)
+    inside = (xs >= 0) & (xs < w)
+    rd = np.take_along_axis(right_d, np.clip(xs, 0, w - 1), axis=1).astype(np.float32)
+    lr = np.where(inside & (rd > sgm.NO_DISPARITY), np.abs(disp - rd), np.nan).astype(np.float32)
+    good = okl & (uniq >= p.min_uniqueness) & (lr <= p.lr_tolerance)
+    return np.where(good, disp, np.nan).astype(np.float32), uniq, lr
+
+
+def _centres_from(disp: np.ndarray, shape: tuple[int, int], factor: float, fallback: float) -> np.ndarray:
+    """Integer band centres at ``shape`` from a (coarser) disparity map scaled by ``factor``."""
+    ok = np.isfinite(disp)
+    if not ok.any():
+        return np.full(shape, int(round(fallback)), np.int32)
+    filled = fill_nearest(np.where(ok, disp, 0.0), ok)
+    up = cv2.resize(filled.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR) * factor
+    return np.rint(up).astype(np.int32)
+
+
+def _up(disp: np.ndarray, shape: tuple[int, int], valid: np.ndarray | None = None) -> np.ndarray:
+    """A coarser level's disparity (NaN holes filled from the nearest match) at ``shape``, ×2."""
+    ok = np.isfinite(disp)
+    filled = fill_nearest(np.where(ok, disp, 0.0), ok) if ok.any() else np.zeros_like(disp)
+    up = cv2.resize(filled.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR) * 2.0
+    return up
+
+
+def _up_nearest(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    return cv2.resize(a.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+
+
+def match_pair(left: np.ndarray, right: np.ndarray, valid_left: np.ndarray, valid_right: np.ndarray,
+               d_range: tuple[float, float], params: StereoParams | None = None,
+               prior: np.ndarray | None = None) -> Disparity:
+    """Match two rectified matching images (H, W) float32 (see the module docstring).
+
+    ``valid_left``/``valid_right`` (H, W) bool: pixels that may match (inside the view, on the
+    subject); ``d_range`` (min, max) px the disparities of the working volume; ``prior`` (H, W)
+    float32 px the previous flash's disparity (NaN = none).
+    """
+    p = params or StereoParams()
+    h, w = left.shape
+    stats: dict = {"pixels": int(valid_left.sum())}
+    dmin, dmax = float(d_range[0]), float(d_range[1])
+    pyr = [(left, right, valid_left, valid_right)]
+    for _ in range(max(p.levels, 1) - 1):
+        l, r_, vl, vr = pyr[-1]
+        pyr.append((_down(l), _down(r_), _down_mask(vl), _down_mask(vr)))
+    n = len(pyr)
+    finest = min(max(int(p.sgm_finest), 0), n - 1)
+    have_prior = prior is not None and bool(np.isfinite(prior).any())
+    prior_ok = np.isfinite(prior) & valid_left if have_prior else np.zeros((h, w), bool)
+    prior_cover = float(prior_ok.sum() / max(int(valid_left.sum()), 1))
+    stats["prior_coverage"] = prior_cover
+    if prior_cover < p.prior_min_coverage:
+        # the whole range at the coarsest level, then bands around each level's result
+        scale = 2 ** (n - 1)
+        lo, hi = int(np.floor(dmin / scale)) - 1, int(np.ceil(dmax / scale)) + 1
+        l, r_, vl, vr = pyr[-1]
+        centre = np.full(l.shape, (lo + hi) // 2, np.int32)
+        disp, uniq, lr = _sgm_level(l, r_, vl, vr, centre, (hi - lo + 1) // 2, p)
+        for level in range(n - 2, finest - 1, -1):
+            l, r_, vl, vr = pyr[level]
+            centre = _centres_from(disp, l.shape, 2.0, (dmin + dmax) / 2 / 2 ** level)
+            disp, uniq, lr = _sgm_level(l, r_, vl, vr, centre, p.band, p)
+        stats["mode"] = "pyramid"
+    else:
+        # a band around the previous flash's disparity at the finest SGM level
+        l, r_, vl, vr = pyr[finest]
+        pd = np.where(prior_ok, prior, np.nan).astype(np.float32)
+        for _ in range(finest):
+            pd = pd[::2, ::2] / 2.0  # pyrDown keeps the even pixels' positions: x_coarse = x / 2
+        ok = np.isfinite(pd)
+        centre = np.rint(fill_nearest(np.where(ok, pd, 0.0), ok)).astype(np.int32)
+        disp, uniq, lr = _sgm_level(l, r_, vl, vr, centre, p.prior_band, p)
+        stats["mode"] = "prior"
+    stats["sgm"] = int(np.isfinite(disp).sum())
+    # what SGM kept (left-right consistent, unique) at full resolution
+    keep = disp
+    for level in range(finest - 1, -1, -1):
+        keep = _up(keep, pyr[level][0].shape)
+        uniq = _up_nearest(uniq, pyr[level][0].shape)
+        lr = _up_nearest(lr, pyr[level][0].shape)
+    sgm_ok = np.isfinite(disp)
+    for level in range(finest - 1, -1, -1):
+        sgm_ok = _up_nearest(sgm_ok, pyr[level][0].shape) > 0.5
+    # refinement at full resolution: one disparity surface fitted to every pixel of the subject
+    start = keep if prior is None or not have_prior else np.where(prior_ok, prior, keep)
+    fit = valid_left & sgm_ok
+    ref = refine_spline(left, right, start, fit, spacing=p.spline_spacing, smoothness=p.spline_smoothness,
+                        gain_sigma=p.refine_gain_sigma, iterations=p.refine_iterations)
+    d = np.where(fit, ref.disparity, np.nan).astype(np.float32)
+    stats["refined"] = int(np.isfinite(d).sum())
+    c_sigma = p.sigma0 ** 2 / (p.sigma0 ** 2 + ref.sigma ** 2)
+    c_fit = np.clip(ref.inlier, 0.0, 1.0)
+    c_uniq = np.clip(uniq / p.unique_full, 0.0, 1.0)
+    conf = np.where(np.isfinite(d), c_sigma * c_fit * c_uniq, 0.0).astype(np.float32)
+    return Disparity(d, conf, ref.sigma, ref.residual, uniq, lr, stats)

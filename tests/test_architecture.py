@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 HEADLESS_PACKAGES = ["studio.core", "studio.engine", "studio.session", "studio.synth", "studio.rig",
-                     "studio.calibration", "studio.cli"]
+                     "studio.calibration", "studio.cli", "studio.reconstruct"]
 QT_MODULES = ("PySide6", "PyQt5", "PyQt6", "pyqtgraph", "pyvistaqt", "qtpy", "superqt")
 
 PROBE = r"""

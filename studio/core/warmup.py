@@ -34,6 +34,9 @@ def warm_up(progress: Callable[[float, str], None] | None = None) -> float:
                       lambda px=px: (invert(px, model, "six"), invert(px, model, "three"))))
         steps.append((f"temporal inversion ({np.dtype(dtype).name})",
                       lambda px=px: invert(px, model, "temporal", reference=invert(px, model, "six"))))
+    from studio.reconstruct.warmup import warm_up_reconstruction
+
+    steps.append(("stereo and fusion", warm_up_reconstruction))
     for i, (name, fn) in enumerate(steps):
         if progress is not None:
             progress(i / len(steps), f"preparing {name}")

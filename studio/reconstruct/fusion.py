@@ -107,11 +107,12 @@ def _integrate(blocks, origin, voxel, tau, Rs, ts, cams, depths, weights, offset
                         if not (d00 > 0 and d01 > 0 and d10 > 0 and d11 > 0):
                             continue
                         dm = (1 - fv) * ((1 - fu) * d00 + fu * d01) + fv * ((1 - fu) * d10 + fu * d11)
-                        # depth maps are continuous on a face; a large jump between neighbours is an
+                        # depth maps are continuous on a face; a jump between neighbouring pixels
+                        # larger than τ plus a steep slope's share (4 pixel footprints) is an
                         # occluding edge, where interpolating would invent a surface
                         lo = min(min(d00, d01), min(d10, d11))
                         hi = max(max(d00, d01), max(d10, d11))
-                        if hi - lo > tau:
+                        if hi - lo > tau + 4.0 * zc / cams[k, 0]:
                             continue
                         sdf = dm - zc
                         if sdf < -tau:
@@ -134,12 +135,13 @@ def fuse(ranges: list[RangeImage], points: np.ndarray, voxel: float = 0.5, trunc
          margin: float = 4.0) -> FusedVolume:
     """Fuse range images over the voxels near ``points`` (N, 3) rig mm (their union cloud).
 
-    ``voxel`` mm; ``truncation`` τ mm (distances beyond ±τ are clipped; a voxel more than τ behind
-    a pair's surface gets nothing from that pair).
+    ``voxel`` mm; ``truncation`` τ mm, at least 2.5 voxels (distances beyond ±τ are clipped; a voxel
+    more than τ behind a pair's surface gets nothing from that pair).
     """
     pts = np.asarray(points, np.float64)
     if len(pts) == 0 or not ranges:
         raise ValueError("nothing to fuse: no points")
+    truncation = max(float(truncation), 2.5 * float(voxel))  # the band must span a few voxels
     lo = pts.min(axis=0) - margin
     hi = pts.max(axis=0) + margin
     dims = np.ceil((hi - lo) / voxel).astype(np.int64) + 1       # (nx, ny, nz)

@@ -8,9 +8,12 @@ all its neighbours) and the median absolute difference (agreement).
 
 Outliers: a point is dropped when it lies more than ``outlier_mm`` in front of a surface that
 another pair measured there with at least the same confidence — in space that pair saw empty, so
-one of the two is wrong and the less confident loses (a point *behind* another pair's surface may
-just be hidden from it). This is the free-space reasoning that volumetric fusion does softly,
-made hard for gross errors so that they cannot drag the weighted mean.
+one of the two is wrong and the less confident loses. A point more than ``outlier_mm`` but less
+than ``occlusion_mm`` behind it is as suspect (further behind, it may just be hidden from that
+pair: the far cheek behind the nose) but may be all there is of that spot: its weight is cut to
+``behind_weight``. Dropping only the front ones would push the fused surface back (measured:
++0.3 mm mean on the demo rig). This is the free-space reasoning that volumetric fusion does softly, made hard
+for gross errors so that they cannot drag the weighted mean.
 """
 
 from __future__ import annotations
@@ -94,13 +97,15 @@ def _sample_depth(r: RangeImage, pts: np.ndarray):
     return z, d, w
 
 
-def cross_check(ranges: dict[int, RangeImage], *, outlier_mm: float = 3.0, threshold_mm: float = AGREEMENT_THRESHOLD_MM,
-                min_overlap: int = 500, stride: int = 2) -> Agreement:
+def cross_check(ranges: dict[int, RangeImage], *, outlier_mm: float = 3.0, occlusion_mm: float = 10.0,
+                behind_weight: float = 0.25, threshold_mm: float = AGREEMENT_THRESHOLD_MM,
+                agreement_window_mm: float = 100.0, min_overlap: int = 500, stride: int = 2) -> Agreement:
     """Measure every pair against every other and drop gross outliers (in place: their weight → 0).
 
     ``stride`` subsamples the pixels used for the agreement figures (every point is checked for
     outliers). A pair is *disagreeing* when it overlaps at least one other pair by ``min_overlap``
-    points and its median |Δ| exceeds ``threshold_mm`` against every pair it overlaps.
+    points and, against every pair it overlaps, its median signed Δ or its median |Δ| exceeds
+    ``threshold_mm``; its points neither go into the mesh nor judge the other pairs' points.
     """
     out = Agreement()
     pts_of = {}
@@ -110,8 +115,8 @@ def cross_check(ranges: dict[int, RangeImage], *, outlier_mm: float = 3.0, thres
         f, cx, cy = r.rect.focal, r.rect.P1[0, 2], r.rect.P1[1, 2]
         X = np.stack([(xs - cx) * z / f, (ys - cy) * z / f, z], 1)
         pts_of[k] = (ys, xs, r.rect.to_rig(X), r.weight[ys, xs])
-    drop = {k: np.zeros(len(v[0]), bool) for k, v in pts_of.items()}
-    mads: dict[int, list[tuple[int, float]]] = {k: [] for k in ranges}
+    compared: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    mads: dict[int, list[tuple[int, float, float]]] = {k: [] for k in ranges}
     for i, (ys, xs, X, wi) in pts_of.items():
         for j, rj in ranges.items():
             if j == i or len(X) == 0:
@@ -119,24 +124,40 @@ def cross_check(ranges: dict[int, RangeImage], *, outlier_mm: float = 3.0, thres
             z, dj, wj = _sample_depth(rj, X)
             seen = np.isfinite(dj)
             diff = z - dj
-            # a point in front of j's surface is in space that j saw empty: one of the two is wrong.
-            # A point behind it may simply be hidden from j (the far cheek behind the nose): kept.
-            gross = seen & (diff < -outlier_mm) & (wj >= wi)
-            drop[i] |= gross
-            sel = seen & (np.abs(diff) <= 4 * outlier_mm)
-            idx = np.nonzero(sel)[0][::stride]
+            compared[(i, j)] = (seen, diff, wj)
+            # agreement over the overlap: the median |Δ| of the points within 4·outlier_mm (the
+            # figure); the median signed Δ within agreement_window_mm (a calibration error moves a
+            # whole surface by millimetres to centimetres; beyond the window it is another part of
+            # the head or the background)
+            near = seen & (np.abs(diff) <= 4 * outlier_mm)
+            wide = seen & (np.abs(diff) <= agreement_window_mm)
+            idx = np.nonzero(wide)[0][::stride]
             if idx.size >= min_overlap:
                 med = float(np.median(diff[idx]))
-                mad = float(np.median(np.abs(diff[idx])))
+                inner = np.nonzero(near)[0][::stride]
+                mad = float(np.median(np.abs(diff[inner]))) if inner.size else float("inf")
                 out.pairs.append(PairAgreement(int(i), int(j), int(idx.size), med, mad))
-                mads[i].append((j, mad))
+                mads[i].append((j, mad, med))
     for k, lst in mads.items():
         if lst:
-            out.per_pair[k] = float(np.median([m for _, m in lst]))
-            if all(m > threshold_mm for _, m in lst):
+            out.per_pair[k] = float(np.median([m for _, m, _ in lst]))
+            if all(abs(med) > threshold_mm or m > threshold_mm for _, m, med in lst):
                 out.disagreeing.append(int(k))
-    for k, (ys, xs, _, _) in pts_of.items():
-        m = drop[k]
-        out.dropped[k] = int(m.sum())
-        ranges[k].weight[ys[m], xs[m]] = 0.0
+    # outliers, judged only against the pairs that agree with the others
+    for i, (ys, xs, _, wi) in pts_of.items():
+        drop = np.zeros(len(ys), bool)
+        behind_any = np.zeros(len(ys), bool)
+        if i not in out.disagreeing:
+            for j in ranges:
+                if j == i or j in out.disagreeing or (i, j) not in compared:
+                    continue
+                seen, diff, wj = compared[(i, j)]
+                # in front of j's surface: in space that j saw empty (dropped); a little behind
+                # it: suspect (down-weighted); far behind: possibly hidden from j (kept)
+                drop |= seen & (wj >= wi) & (diff < -outlier_mm)
+                behind_any |= seen & (wj >= wi) & (diff > outlier_mm) & (diff < occlusion_mm)
+        out.dropped[i] = int(drop.sum())
+        ranges[i].weight[ys[drop], xs[drop]] = 0.0
+        b = behind_any & ~drop
+        ranges[i].weight[ys[b], xs[b]] *= behind_weight
     return out

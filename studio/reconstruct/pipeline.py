@@ -8,7 +8,7 @@ surface (:mod:`fusion`) and colour its vertices from the clouds (:mod:`mesh`).
 
 Bad input is named in :attr:`FlashResult.problems` and the rest goes on: a pair without
 geometric calibration (no camera), a black or blown-out frame, a view without the subject, a
-subject touching the image border (leaving the view: reconstructed, flagged), a pair whose
+subject leaving a view (its area shrinking: reconstructed, flagged), a pair whose
 surface disagrees with all the others (left out of the mesh).
 
 :class:`Reconstructor` keeps what carries from flash to flash (rectifications, the priors); it is
@@ -43,13 +43,13 @@ class ReconstructParams:
     stereo: StereoParams = field(default_factory=StereoParams)
     depth_margin_mm: float = 250.0       # searched depths: the working centre's ± this
     min_confidence: float = 0.02         # points below it are left out of the clouds
-    voxel_mm: float | None = None        # fusion voxel; None: 1.15 × the pixel footprint at the centre
-    truncation_mm: float = 2.0
+    voxel_mm: float | None = None        # fusion voxel; None: 1.6 × the pixel footprint at the centre
+    truncation_mm: float = 3.0
     outlier_mm: float = 3.0
     agreement_threshold_mm: float = AGREEMENT_THRESHOLD_MM
     black_level: float = 0.01            # a view whose 99th percentile is below this is black
     saturated_fraction: float = 0.25     # …whose subject is above 0.98 on this share is blown out
-    border_fraction: float = 0.02        # subject pixels on the image border beyond this: leaving
+    leaving_fraction: float = 0.7        # a view's subject below this share of its largest: leaving
 
 
 @dataclass
@@ -86,7 +86,8 @@ class FlashResult:
         return {"take": self.take, "flash": self.flash,
                 "points": {str(k): len(p.cloud) for k, p in self.pairs.items()},
                 "triangles": self.mesh.n_faces, "vertices": self.mesh.n_vertices,
-                "agreement_mm": {str(k): round(v, 3) for k, v in self.agreement.per_pair.items()},
+                "agreement_mm": {str(k): (round(v, 3) if np.isfinite(v) else None)
+                                 for k, v in self.agreement.per_pair.items()},
                 "seconds": {k: round(v, 3) for k, v in self.seconds.items()},
                 "quality": self.quality, "problems": list(self.problems)}
 
@@ -113,7 +114,8 @@ class Reconstructor:
             raise ValueError("no stereo pair has both cameras calibrated: " + "; ".join(self.camera_problems))
         self.rects: dict[int, Rectification] = {k: rectify_pair(p) for k, p in self.pairs.items()}
         self.centre = working_centre([c for p in self.pairs.values() for c in (p.left, p.right)])
-        self._prior: dict[int, tuple[str, int, np.ndarray]] = {}
+        self._prior: dict[int, tuple[str, int, Disparity]] = {}
+        self._areas: dict[tuple[str, str], int] = {}
         self.voxel = self.params.voxel_mm or self._auto_voxel()
 
     def _auto_voxel(self) -> float:
@@ -121,34 +123,35 @@ class Reconstructor:
         for r in self.rects.values():
             z = float(r.from_rig(self.centre[None])[0, 2])
             fp.append(z / r.focal)
-        return round(1.15 * float(np.median(fp)), 3)
+        return round(1.6 * float(np.median(fp)), 3)
 
     def reset(self) -> None:
-        """Forget the priors (a new take, or a jump in the flash sequence)."""
+        """Forget the priors and the subject's areas (a new take, or a jump in the sequence)."""
         self._prior.clear()
+        self._areas.clear()
 
     # -- one pair ------------------------------------------------------------------------------
-    def _check_view(self, lum: np.ndarray, mask: np.ndarray, valid: np.ndarray, name: str) -> list[str]:
+    def _check_view(self, take: str, lum: np.ndarray, mask: np.ndarray, valid: np.ndarray, name: str) -> list[str]:
+        """Problems of one rectified view: black, blown out, no subject (fatal for the pair), or a
+        subject leaving the view — its area below ``leaving_fraction`` of the largest it had in
+        this take (a warning: what is left is reconstructed)."""
         p = self.params
-        problems = []
         inside = lum[valid]
         if inside.size == 0 or float(np.percentile(inside, 99)) < p.black_level:
             return [f"{name}: black frame"]
-        if mask.any() and float((lum[mask] > 0.98).mean()) > p.saturated_fraction:
-            return [f"{name}: blown out ({(lum[mask] > 0.98).mean():.0%} of the subject saturated)"]
+        region = mask if mask.any() else valid
+        saturated = float((lum[region] > 0.98).mean())
+        if saturated > p.saturated_fraction:
+            return [f"{name}: blown out ({saturated:.0%} of the {'subject' if mask.any() else 'view'} saturated)"]
         if not mask.any():
             return [f"{name}: no subject in view"]
-        edge = np.zeros_like(mask)
-        b = 3
-        edge[:b] = edge[-b:] = True
-        edge[:, :b] = edge[:, -b:] = True
-        # the rectified image's own border is the view's border where the view is valid
-        border = mask & (edge | ~np.pad(valid, 1, constant_values=False)[2:, 1:-1] | ~np.pad(valid, 1, constant_values=False)[:-2, 1:-1]
-                         | ~np.pad(valid, 1, constant_values=False)[1:-1, 2:] | ~np.pad(valid, 1, constant_values=False)[1:-1, :-2])
-        frac = float(border.sum()) / max(float(np.sqrt(mask.sum())) * 4.0, 1.0)
-        if frac > p.border_fraction:
-            problems.append(f"{name}: the subject leaves the view ({frac:.0%} of its outline on the image border)")
-        return problems
+        key = (take, name)
+        area = int(mask.sum())
+        largest = max(self._areas.get(key, 0), area)
+        self._areas[key] = largest
+        if area < p.leaving_fraction * largest:
+            return [f"{name}: the subject leaves the view ({area / largest:.0%} of its largest area in this take)"]
+        return []
 
     def _pair(self, take: str, flash: int, k: int) -> tuple[PairResult, RangeImage | None]:
         t0 = time.perf_counter()
@@ -162,8 +165,8 @@ class Reconstructor:
         right = np.maximum(right, 0.0)
         ll, lr = luminance(left), luminance(right)
         ml, mr = subject_mask(ll, vl), subject_mask(lr, vr)
-        problems = self._check_view(ll, ml, vl, f"pair {k} {pair.left.id}") + \
-            self._check_view(lr, mr, vr, f"pair {k} {pair.right.id}")
+        problems = self._check_view(take, ll, ml, vl, f"pair {k} {pair.left.id}") + \
+            self._check_view(take, lr, mr, vr, f"pair {k} {pair.right.id}")
         fatal = [m for m in problems if "leaves the view" not in m]
         if fatal:
             self._prior.pop(k, None)
@@ -172,13 +175,16 @@ class Reconstructor:
         bl, br = _bbox(ml, 12), _bbox(mr, 12)
         y0, y1 = min(bl[0], br[0]), max(bl[1], br[1])
         x0, x1 = min(bl[2], br[2]), max(bl[3], br[3])
+        if p.stereo.method == "opencv-sgbm":  # SGBM loses its first numDisparities columns: whole rows
+            x0, x1 = 0, ll.shape[1]
         z0 = float(rect.from_rig(self.centre[None])[0, 2])
         dr = rect.disparity_of_depth(np.array([z0 + p.depth_margin_mm, max(z0 - p.depth_margin_mm, 50.0)]))
-        prior = None
+        prior = prior_sigma = None
         if k in self._prior and self._prior[k][0] == take and abs(self._prior[k][1] - flash) == 1:
-            prior = self._prior[k][2][y0:y1, x0:x1]
+            prior = self._prior[k][2].disparity[y0:y1, x0:x1]
+            prior_sigma = self._prior[k][2].sigma[y0:y1, x0:x1]
         res = match_pair(ll[y0:y1, x0:x1], lr[y0:y1, x0:x1], ml[y0:y1, x0:x1], mr[y0:y1, x0:x1],
-                         (float(dr.min()), float(dr.max())), p.stereo, prior)
+                         (float(dr.min()), float(dr.max())), p.stereo, prior, prior_sigma)
         h, w = ll.shape
         full = {}
         for name in ("disparity", "confidence", "sigma", "residual", "uniqueness", "lr"):
@@ -189,7 +195,7 @@ class Reconstructor:
             full[name] = out
         disp = Disparity(full["disparity"], full["confidence"], full["sigma"], full["residual"],
                          full["uniqueness"], full["lr"], res.stats)
-        self._prior[k] = (take, flash, disp.disparity)
+        self._prior[k] = (take, flash, disp)
         conf = np.where(disp.confidence > p.min_confidence, disp.confidence, 0.0).astype(np.float32)
         depth = np.where(conf > 0, rect.depth_of_disparity(disp.disparity), np.nan).astype(np.float32)
         pr = PairResult(k, disp, DualColourCloud.empty(), time.perf_counter() - t0, problems)
@@ -243,10 +249,12 @@ class Reconstructor:
             surf = extract_surface(vol)
             t_fuse = time.perf_counter()
             faces = surf.faces.reshape(-1, 4)[:, 1:] if surf.n_cells else np.zeros((0, 3), int)
-            mesh = attach_attributes(np.asarray(surf.points), faces, cloud, take=take, flash=flash)
+            mesh = attach_attributes(np.asarray(surf.points), faces, cloud, take=take, flash=flash,
+                                     support_mm=1.5 * self.voxel)
             t_mesh = time.perf_counter()
         mesh.meta.update({"pairs": sorted(ranges), "voxel_mm": self.voxel,
-                          "agreement_mm": {str(k): round(v, 3) for k, v in agreement.per_pair.items()}})
+                          "agreement_mm": {str(k): (round(v, 3) if np.isfinite(v) else None)
+                                           for k, v in agreement.per_pair.items()}})
         quality = mesh_quality(mesh)
         seconds = {"pairs": t_pairs - t0, "merge": t_merge - t_pairs, "fusion": t_fuse - t_merge,
                    "attributes": t_mesh - t_fuse, "total": time.perf_counter() - t0}

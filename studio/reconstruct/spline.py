@@ -121,7 +121,8 @@ def sample(image: np.ndarray, x: np.ndarray, y: np.ndarray, interpolation: int =
 def refine_spline(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, mask: np.ndarray, *,
                   spacing: int = 4, smoothness: float = 1.0, gain_sigma: float = 2.0, weights=None,
                   iterations: int = 8, huber: float = 2.0, max_step: float = 1.0, start_smoothness: float = 0.05,
-                  start_huber: float = 0.5) -> SplineResult:
+                  start_huber: float = 0.5, prior: np.ndarray | None = None, prior_sigma: np.ndarray | None = None,
+                  motion_px: float = 1.0, prior_floor: float = 0.05, sigma_scale: float = 1.0) -> SplineResult:
     """Fit the disparity surface (see the module docstring).
 
     ``left``, ``right`` (C, H, W) or (H, W) float32 rectified matching channels; ``disparity``
@@ -130,7 +131,16 @@ def refine_spline(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, ma
     relative to the data's typical information per node; ``huber`` the robust threshold in
     multiples of the residual's median absolute deviation; ``start_smoothness`` and
     ``start_huber`` (px) those of the robust smooth fit of the start disparities.
+
+    ``prior`` (H, W) px (NaN = none) and ``prior_sigma`` (H, W) px: the previous flash's surface
+    and its standard deviation, a Gaussian prior on this one (a Kalman update, Kalman 1960, with a
+    random-walk motion model): its variance is widened by ``prior_floor``² and by the change an
+    image motion of ``motion_px`` makes on the prior's slope, and ignored (Huber) where the new
+    surface moved more than 3σ from it. ``sigma_scale`` calibrates the returned σ (measured on
+    training data: see docs/reconstruction.md).
     """
+    from studio.reconstruct.stereo import fill_nearest
+
     L = np.asarray(left, dtype=np.float32)
     R = np.asarray(right, dtype=np.float32)
     if L.ndim == 2:
@@ -150,8 +160,6 @@ def refine_spline(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, ma
     ok0 = np.isfinite(d0)
     if not ok0.any():
         raise ValueError("refine_spline needs a start disparity somewhere in the mask")
-    from studio.reconstruct.stereo import fill_nearest
-
     start = fill_nearest(np.where(ok0, d0, 0.0), ok0)[ys, xs].astype(np.float64)
     # robust (IRLS, Huber at ``start_huber`` px) smooth fit of the start: isolated wrong integer
     # matches must not drag the surface into a wrong basin
@@ -183,26 +191,55 @@ def refine_spline(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, ma
             tl, sl = tex_l[k]
             gain = sl[ys, xs] / np.maximum(s_at, 1e-6)
             e = tl[ys, xs] - gain * t_at
-            # x_right = x − d: de/dd = −gain·∂/∂d t_r(x − d) = +gain·∂t_r/∂x
+            # x_right = x − d: de/dd = −gain·∂/∂d t_r(x − d) = +gain·∂t_r/∂x. (The symmetric form,
+            # the mean of both views' gradients, was measured worse on camcorder footage:
+            # 0.88 vs 0.77 mm median on a demo pair.)
             out.append((e.astype(np.float64), (gain * g_at).astype(np.float64)))
         return out
 
+    # the temporal prior, per pixel: the previous flash's disparity with its variance, widened by
+    # what the motion between flashes can change (an image shift of ``motion_px`` on the prior's slope)
+    wprior = np.zeros(ys.size)
+    dprior = np.zeros(ys.size)
+    var_prior = np.full(ys.size, np.inf)
+    if prior is not None:
+        pr = np.asarray(prior, np.float32)
+        okp = np.isfinite(pr)
+        if okp.any():
+            pf = fill_nearest(np.where(okp, pr, 0.0), okp)
+            slope = np.hypot(cv2.Sobel(pf, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
+                             cv2.Sobel(pf, cv2.CV_32F, 0, 1, ksize=3, scale=0.125))
+            ps = np.full((h, w), 1.0, np.float32) if prior_sigma is None else np.asarray(prior_sigma, np.float32)
+            var = ps ** 2 + prior_floor ** 2 + (slope * motion_px) ** 2
+            inside = okp[ys, xs] & np.isfinite(var[ys, xs])
+            dprior = np.where(inside, pf[ys, xs], 0.0).astype(np.float64)
+            var_prior = np.where(inside, var[ys, xs], np.inf).astype(np.float64)
+            # the prior was itself a surface of one value per node: one node's worth per node, not per pixel
+            wprior = np.where(inside, 1.0 / (var_prior * spacing * spacing), 0.0)
+    sigma_e2 = None
+    rob_prior = np.ones(ys.size)
     for it in range(max(int(iterations), 1)):
         dpix = B @ c
         lin = linearise(dpix)
         res2 = sum(wts[k] * e * e for k, (e, _) in enumerate(lin)) / wts.sum()
+        if sigma_e2 is None:  # the texture residual's variance: data term in units of its noise
+            sigma_e2 = float(np.median(res2)) + 1e-12
         if it > 0:  # IRLS (Huber) on the channel-summed residual
             mad = np.median(np.sqrt(res2)) * 1.4826 + 1e-12
             rr = np.sqrt(res2) / (huber * mad)
             robust = np.where(rr <= 1.0, 1.0, 1.0 / np.maximum(rr, 1e-12))
-        info = sum(wts[k] * g * g for k, (_, g) in enumerate(lin)) * robust
-        grad = sum(wts[k] * g * e for k, (e, g) in enumerate(lin)) * robust
+            # …and on the prior's innovation: a disparity that moved more than 3σ ignores it
+            ri = np.abs(dpix - dprior) / (3.0 * np.sqrt(var_prior))
+            rob_prior = np.where(ri <= 1.0, 1.0, 1.0 / np.maximum(ri, 1e-12))
+        info = sum(wts[k] * g * g for k, (_, g) in enumerate(lin)) * robust / sigma_e2
+        grad = sum(wts[k] * g * e for k, (e, g) in enumerate(lin)) * robust / sigma_e2
         A = (Bt @ sp.diags(info) @ B).tocsr()
         if lam is None:
             diag = A.diagonal()
             lam = float(smoothness) * float(np.median(diag[diag > 0])) if (diag > 0).any() else float(smoothness)
-        M = (A + lam * S).tocsr()
-        rhs = -(Bt @ grad) - lam * (S @ c)
+        wp = wprior * rob_prior
+        M = (A + lam * S + Bt @ sp.diags(wp) @ B).tocsr()
+        rhs = -(Bt @ grad) - lam * (S @ c) + Bt @ (wp * (dprior - dpix))
         delta = _solve(M, rhs)
         delta = np.clip(delta, -max_step, max_step)
         c = c + delta
@@ -211,12 +248,12 @@ def refine_spline(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, ma
     dpix = B @ c
     lin = linearise(dpix)
     res2 = sum(wts[k] * e * e for k, (e, _) in enumerate(lin)) / wts.sum()
-    info = sum(wts[k] * g * g for k, (_, g) in enumerate(lin)) * robust
-    A_diag = (Bt @ sp.diags(info) @ B).diagonal()
-    # a pixel's precision: its nodes' information (plus the prior's share), over the residual variance
-    sigma_e2 = float(np.median(res2)) + 1e-12
-    node_var = sigma_e2 / np.maximum(A_diag + lam * S.diagonal() * 0.25, 1e-12)
-    pix_var = np.asarray(B.multiply(B) @ node_var).ravel()
+    info = sum(wts[k] * g * g for k, (_, g) in enumerate(lin)) * robust / sigma_e2
+    A_diag = (Bt @ sp.diags(info + wprior * rob_prior) @ B).diagonal()
+    # a pixel's precision: its nodes' information from the data and the prior, and a share of the
+    # smoothness prior's (a node's neighbours inform it)
+    node_var = 1.0 / np.maximum(A_diag + lam * S.diagonal() * 0.25, 1e-12)
+    pix_var = np.asarray(B.multiply(B) @ node_var).ravel() * sigma_scale ** 2
     out_d, out_s, out_r, out_w = nan.copy(), np.full((h, w), np.inf, np.float32), nan.copy(), np.zeros((h, w), np.float32)
     out_d[ys, xs] = dpix
     out_s[ys, xs] = np.sqrt(pix_var)

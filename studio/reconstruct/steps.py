@@ -1,0 +1,91 @@
+"""The reconstruction of a take as an engine step: flash after flash, a PLY per flash, a summary.
+
+``reconstruct_take(ctx, source, take, out_dir, flashes=None)`` is a plain engine job
+(:mod:`studio.engine.jobs`): it reports progress per pair and per flash, stops at the next pair
+when cancel is asked (the flashes already written stay; none is half-written: PLYs are written
+atomically), and returns a JSON-safe summary — per flash: points per pair, triangles, per-pair
+agreement, seconds and problems — which it also writes as ``summary.json``.
+
+Files: ``<out_dir>/<take>/flash-NNNN.ply`` (:mod:`studio.reconstruct.ply`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from studio.reconstruct.pipeline import ReconstructParams, Reconstructor
+from studio.reconstruct.ply import write_flash_ply
+from studio.reconstruct.sources import FlashSource
+from studio.session.atomic import write_json_atomic
+
+__all__ = ["reconstruct_take", "flash_path", "parse_flash_range"]
+
+
+def flash_path(out_dir: str | Path, take: str, flash: int) -> Path:
+    return Path(out_dir) / take / f"flash-{int(flash):04d}.ply"
+
+
+def parse_flash_range(text: str | None, available: list[int]) -> list[int]:
+    """Flashes selected by ``A:B`` (B excluded, either side optional), ``N`` or ``A,B,C`` among
+    ``available``; raises ValueError naming what is wrong."""
+    if text is None or text == "":
+        return list(available)
+    text = text.strip()
+    try:
+        if ":" in text:
+            a, b = text.split(":", 1)
+            lo = int(a) if a else min(available, default=0)
+            hi = int(b) if b else max(available, default=-1) + 1
+            chosen = [f for f in available if lo <= f < hi]
+        else:
+            wanted = [int(x) for x in text.split(",")]
+            missing = [f for f in wanted if f not in available]
+            if missing:
+                raise ValueError(f"flash(es) {missing} not available (the take has {available[0]}–{available[-1]})"
+                                 if available else "the take has no flash recorded by every camera")
+            chosen = wanted
+    except ValueError as exc:
+        if "not available" in str(exc) or "no flash" in str(exc):
+            raise
+        raise ValueError(f"flashes must look like A:B, N or A,B,C — got {text!r}") from None
+    if not chosen:
+        raise ValueError(f"no flash of {text!r} is available (the take has {len(available)} flashes)")
+    return chosen
+
+
+def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, flashes: list[int] | None = None,
+                     params: ReconstructParams | None = None) -> dict:
+    """Reconstruct ``flashes`` (default: all) of ``take`` into ``out_dir`` (see the module docstring)."""
+    t0 = time.perf_counter()
+    available = source.flashes(take)
+    chosen = list(available) if flashes is None else [f for f in flashes if f in available]
+    if not chosen:
+        raise ValueError(f"take {take!r}: no flash to reconstruct (available: {len(available)})")
+    rc = Reconstructor(source, params)
+    n_pairs = len(rc.pairs)
+    written: list[dict] = []
+    summary = {"take": take, "flashes": written, "voxel_mm": rc.voxel, "problems": list(rc.camera_problems)}
+    for i, f in enumerate(chosen):
+        done_pairs = [0]
+
+        def tick():
+            if ctx is not None:
+                ctx.progress((i + done_pairs[0] / (n_pairs + 1)) / len(chosen),
+                             f"{take}: flash {f} ({i + 1}/{len(chosen)}), pair {min(done_pairs[0] + 1, n_pairs)}/{n_pairs}")
+            done_pairs[0] += 1
+
+        if i > 0 and chosen[i - 1] != f - 1:
+            rc.reset()  # a gap: the previous flash is no prior
+        res = rc.flash(take, f, cancel=tick)
+        path = flash_path(out_dir, take, f)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if res.mesh.n_faces:
+            write_flash_ply(path, res.mesh)
+        entry = res.summary() | {"path": str(path) if res.mesh.n_faces else None}
+        written.append(entry)
+    summary["seconds"] = time.perf_counter() - t0
+    write_json_atomic(Path(out_dir) / take / "summary.json", summary)
+    if ctx is not None:
+        ctx.progress(1.0, f"{take}: {len(written)} flashes reconstructed")
+    return summary

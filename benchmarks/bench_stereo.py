@@ -115,21 +115,75 @@ def run_case(name: str, flashes: int) -> dict:
     return out
 
 
+def run_speed(repeats: int = 3) -> dict:
+    """Seconds per demo flash (four pairs, merge, fusion, mesh attributes), the studio's matcher and
+    SGBM through the same pipeline, the images already in memory (so decoding is not timed), the
+    best of ``repeats`` after a warm-up flash; with the load average, since the machine is shared."""
+    from studio.reconstruct.pipeline import ReconstructParams, Reconstructor
+    from studio.reconstruct.sources import TruthSource
+    from studio.reconstruct.stereo import StereoParams
+
+    src = TruthSource(DATA / "stereo-demo", images="reference")
+    take = "neutral"
+    flashes = src.flashes(take)
+    cache = {(f, c): src.image(take, f, c) for f in flashes for c in src.truth.cameras}
+
+    class Cached:
+        cameras = src.cameras
+        flashes = src.flashes
+
+        @staticmethod
+        def image(t, f, c):
+            return cache[(f, c)]
+
+    out = {"load_average_before": os.getloadavg()}
+    for method in METHODS:
+        rc = Reconstructor(Cached(), ReconstructParams(stereo=StereoParams(method=method)))
+        rc.flash(take, flashes[0])
+        times, parts = [], []
+        for _ in range(repeats):
+            rc.reset()
+            res = rc.flash(take, flashes[0])           # from scratch (the pyramid)
+            res2 = rc.flash(take, flashes[1])          # with the previous flash as the prior
+            times.append((res.seconds["total"], res2.seconds["total"]))
+            parts.append(res2.seconds)
+        best = min(range(repeats), key=lambda i: times[i][1])
+        out[method] = {"first_flash_s": min(t[0] for t in times), "next_flash_s": times[best][1],
+                       "breakdown_s": {k: round(v, 3) for k, v in parts[best].items()}}
+        print(f"speed {method}: first flash {out[method]['first_flash_s']:.1f} s, next flash "
+              f"{out[method]['next_flash_s']:.1f} s {out[method]['breakdown_s']}", flush=True)
+    out["load_average_after"] = os.getloadavg()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flashes", type=int, default=8, help="consecutive decoded flashes per case")
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated case names")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "stereo.json"))
+    ap.add_argument("--speed", action="store_true", help="only the seconds-per-flash measurement")
     a = ap.parse_args()
     results = {"benchmark": "bench_stereo", "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
                "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                            "load_average_start": os.getloadavg()}, "cases": {}}
     out = Path(a.out)
-    if out.exists():  # keep the cases not re-run
+    if out.exists():  # keep the cases (and the speed figures) not re-run
         try:
-            results["cases"] = json.loads(out.read_text()).get("cases", {})
+            prev = json.loads(out.read_text())
+            results["cases"] = prev.get("cases", {})
+            if "speed" in prev:
+                results["speed"] = prev["speed"]
         except (OSError, ValueError):
             pass
+    if a.speed:
+        results["speed"] = run_speed()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if out.exists():
+            prev = json.loads(out.read_text())
+            prev["speed"] = results["speed"]
+            results = prev
+        out.write_text(json.dumps(results, indent=1, default=float))
+        return
     for name in [c for c in a.cases.split(",") if c]:
         folder = DATA / CASES[name][0]
         if not (folder / "truth" / "truth.json").exists():

@@ -9,9 +9,9 @@ its node values are the least-squares solution of
 
     Σ_p Σ_ch  w_ch·ρ(e_ch(p) + g_ch(p)·δ(p))²  +  λ·‖D₂(c + δc)‖²
 
-— the brightness constancy of every pixel's texture, linearised around the current disparity
-(``e`` the left texture minus the right one resampled at the disparity, ``g`` its x-derivative;
-:mod:`studio.reconstruct.refine` for the photometry), plus a penalty on the second differences of
+— the brightness constancy of every pixel's texture (:func:`texture`), linearised around the
+current disparity (``e`` the left texture minus the right one resampled at the disparity and
+scaled by the ratio of the two views' smooth parts, ``g`` its x-derivative), plus a penalty on the second differences of
 the node values along x and y (a thin-plate-like prior: planes and slanted surfaces cost nothing,
 only bending does). Gauss–Newton steps with iteratively reweighted residuals (Huber) for what
 does not fit (a highlight in one view, an occluded strip). This is the variational formulation of
@@ -33,9 +33,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import cg, spsolve
 
-from studio.reconstruct.refine import texture
 
-__all__ = ["SplineResult", "refine_spline", "sample"]
+__all__ = ["SplineResult", "refine_spline", "sample", "texture"]
 
 
 @dataclass
@@ -48,6 +47,19 @@ class SplineResult:
     sigma: np.ndarray
     residual: np.ndarray
     inlier: np.ndarray
+
+
+def texture(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """(texture, smooth part) of an image (H, W) float32: I − G_σ*I and G_σ*I (Gaussian σ px).
+
+    Matching the texture alone — the image minus its local mean — is the gradient-domain
+    matching the thesis relies on (§5.6): gain, offset and smooth shading differences between the
+    clear and the filtered view, and a broad specular sheen, cancel. The smooth part gives the
+    per-region gain between the views.
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    smooth = cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+    return img - smooth, smooth
 
 
 def _basis(mask: np.ndarray, spacing: int):

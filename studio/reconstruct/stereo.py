@@ -1,18 +1,25 @@
 """Dense matching of one rectified pair: coarse-to-fine census SGM, left-right consistency,
-subpixel refinement and a per-pixel confidence; the previous flash's disparity as a prior.
+a disparity surface fitted to every pixel, a per-pixel confidence; the previous flash as a prior.
 
-1. **Coarse to fine** (:mod:`studio.reconstruct.sgm`): at the coarsest pyramid level every pixel
-   searches the whole disparity range of the working volume; each finer level searches a band
-   of ``2r + 1`` disparities around the upsampled result of the level below. Given a *prior*
-   (the previous flash's disparity map of the same pair, 33 ms earlier), the finest level
-   searches a band around it directly and the pyramid runs only where the prior has holes.
+1. **Coarse to fine** (:mod:`studio.reconstruct.sgm`): at the coarsest pyramid level (¼
+   resolution) every pixel searches the whole disparity range of the working volume; the next
+   level (½) searches a band of ``2r + 1`` disparities around the upsampled result. Given a
+   *prior* (the previous flash's disparities of the same pair, 33 ms earlier) the band is centred
+   on it instead and the coarsest level is skipped.
 2. **Left-right consistency**: the right view's disparities come from the same aggregated
    volume (Hirschmüller 2008, §3.4); pixels whose two disparities differ by more than
-   ``lr_tolerance`` are occluded or mismatched and dropped.
-3. **Subpixel refinement** (:mod:`studio.reconstruct.refine`).
-4. **Confidence** in [0, 1]: the product of the refinement's disparity standard deviation
-   mapped through ``σ0² / (σ0² + σ²)``, the correlation of the normalised views (ZNCC mapped from
-   [zncc_min, 1] to [0, 1]) and the SGM uniqueness margin (saturating at ``unique_full``).
+   ``lr_tolerance`` are occluded or mismatched and left out.
+3. **Subpixel disparity** (:mod:`studio.reconstruct.spline`): the disparity surface fitted to all
+   pixels' texture, first at half resolution, then at full; with a prior, as a Kalman update of
+   the previous flash's surface.
+4. **Confidence** in [0, 1]: the product of the surface's disparity standard deviation mapped
+   through ``σ0² / (σ0² + σ²)``, its robust (Huber) weight — 1 where the views agree, less where
+   a highlight or an occlusion breaks brightness constancy — and the SGM uniqueness margin
+   (saturating at ``unique_full``).
+
+Measured choices (docs/reconstruction.md): the matching space is the views' linear luminance
+(the same as G alone or video luma within 3 %; a specular-free R−G space fails with the filter:
+2.3 mm median); census beats ZNCC as the integer cost on camcorder footage.
 """
 
 from __future__ import annotations

@@ -140,18 +140,26 @@ def run_speed(repeats: int = 3) -> dict:
     for method in METHODS:
         rc = Reconstructor(Cached(), ReconstructParams(stereo=StereoParams(method=method)))
         rc.flash(take, flashes[0])
-        times, parts = [], []
+        times, parts, cpu = [], [], []
         for _ in range(repeats):
             rc.reset()
+            c0 = time.process_time()
             res = rc.flash(take, flashes[0])           # from scratch (the pyramid)
+            c1 = time.process_time()
             res2 = rc.flash(take, flashes[1])          # with the previous flash as the prior
+            c2 = time.process_time()
             times.append((res.seconds["total"], res2.seconds["total"]))
+            cpu.append((c1 - c0, c2 - c1))
             parts.append(res2.seconds)
         best = min(range(repeats), key=lambda i: times[i][1])
+        # CPU seconds (all threads) do not depend on how many other processes share the cores:
+        # on an otherwise idle 2-core machine a flash takes at least cpu/2 and at most cpu seconds
         out[method] = {"first_flash_s": min(t[0] for t in times), "next_flash_s": times[best][1],
+                       "first_flash_cpu_s": min(c[0] for c in cpu), "next_flash_cpu_s": min(c[1] for c in cpu),
                        "breakdown_s": {k: round(v, 3) for k, v in parts[best].items()}}
-        print(f"speed {method}: first flash {out[method]['first_flash_s']:.1f} s, next flash "
-              f"{out[method]['next_flash_s']:.1f} s {out[method]['breakdown_s']}", flush=True)
+        print(f"speed {method}: first flash {out[method]['first_flash_s']:.1f} s "
+              f"({out[method]['first_flash_cpu_s']:.1f} CPU s), next flash {out[method]['next_flash_s']:.1f} s "
+              f"({out[method]['next_flash_cpu_s']:.1f} CPU s) {out[method]['breakdown_s']}", flush=True)
     out["load_average_after"] = os.getloadavg()
     return out
 

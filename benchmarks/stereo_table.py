@@ -22,4 +22,5 @@ if "speed" in r:
     print()
     print(f"speed (load average {s['load_average_before'][0]:.1f} → {s['load_average_after'][0]:.1f}):")
     for m in ("sgm-spline", "opencv-sgbm"):
-        print(f"  {names[m]}: first flash {s[m]['first_flash_s']:.1f} s, next {s[m]['next_flash_s']:.1f} s, {s[m]['breakdown_s']}")
+        print(f"  {names[m]}: first flash {s[m]['first_flash_s']:.1f} s ({s[m].get('first_flash_cpu_s', float('nan')):.1f} CPU s), "
+              f"next {s[m]['next_flash_s']:.1f} s ({s[m].get('next_flash_cpu_s', float('nan')):.1f} CPU s), {s[m]['breakdown_s']}")

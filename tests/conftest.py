@@ -12,6 +12,15 @@ if not os.environ.get("DISPLAY") and "QT_QPA_PLATFORM" not in os.environ:
     os.environ["QT_QPA_PLATFORM"] = "offscreen"
 
 
+@pytest.fixture(scope="session")
+def qapp():
+    """pytest-qt's application, made as the studio makes it (studio.gui.app.make_app): with the
+    cyclic garbage collection on the GUI thread, so a worker never frees Qt objects."""
+    from studio.gui.app import make_app
+
+    return make_app()
+
+
 @pytest.fixture
 def studio_settings(tmp_path):
     """A QSettings stored in a temporary INI file, so tests never touch the user's layout."""

@@ -2,8 +2,8 @@
 
 numba compiles a kernel the first time it is called with a given array type (≈20 s each) and
 caches the machine code next to the source; later processes load it in well under a second.
-``scripts/bootstrap`` runs ``python -m studio.core.warmup`` after installing, and the GUI runs
-:func:`warm_up` as a background job at start, so no user's first inversion waits for a compiler.
+``scripts/bootstrap`` runs ``python -m studio.app.warmup`` (these steps plus the higher layers')
+after installing, and the GUI runs it as a background job at start, so no user's first inversion waits for a compiler.
 """
 
 from __future__ import annotations
@@ -15,13 +15,14 @@ from typing import Callable
 import numpy as np
 
 
-def warm_up(progress: Callable[[float, str], None] | None = None) -> float:
-    """Call each kernel once on tiny inputs for every array type the studio uses; returns seconds."""
+def core_steps() -> list[tuple[str, Callable[[], object]]]:
+    """The science core's kernels as (name, call) steps, each calling one kernel once on tiny
+    inputs for every array type the studio uses. Higher layers add their own
+    (:mod:`studio.app.warmup` runs them all)."""
     from studio.core.chromophores import invert
     from studio.core.primaries import SixPrimaryModel
     from studio.core.skin import default_model, fit_reflectance
 
-    t0 = time.perf_counter()
     steps = []
     skin = default_model()
     steps.append(("skin model", lambda: skin.reflectance_and_jacobian(melanin=0.04, hemoglobin=0.006)))
@@ -34,9 +35,13 @@ def warm_up(progress: Callable[[float, str], None] | None = None) -> float:
                       lambda px=px: (invert(px, model, "six"), invert(px, model, "three"))))
         steps.append((f"temporal inversion ({np.dtype(dtype).name})",
                       lambda px=px: invert(px, model, "temporal", reference=invert(px, model, "six"))))
-    from studio.reconstruct.warmup import warm_up_reconstruction
+    return steps
 
-    steps.append(("stereo and fusion", warm_up_reconstruction))
+
+def run_steps(steps: list[tuple[str, Callable[[], object]]],
+              progress: Callable[[float, str], None] | None = None) -> float:
+    """Run warm-up steps in order, reporting progress (0-1, message); returns seconds."""
+    t0 = time.perf_counter()
     for i, (name, fn) in enumerate(steps):
         if progress is not None:
             progress(i / len(steps), f"preparing {name}")
@@ -46,9 +51,15 @@ def warm_up(progress: Callable[[float, str], None] | None = None) -> float:
     return time.perf_counter() - t0
 
 
-def main() -> int:
+def warm_up(progress: Callable[[float, str], None] | None = None) -> float:
+    """The core's kernels only (the whole studio's: :func:`studio.app.warmup.warm_up`); seconds."""
+    return run_steps(core_steps(), progress)
+
+
+def main(warm: Callable[[], float] = warm_up) -> int:
+    """Command-line entry: warm up and say how long it took."""
     print("studio: preparing numerical kernels (compiled on the first run only)…", file=sys.stderr, flush=True)
-    seconds = warm_up()
+    seconds = warm()
     print(f"studio: kernels ready in {seconds:.1f} s", file=sys.stderr)
     return 0
 

@@ -1,5 +1,5 @@
 """Compile (first run) or load the reconstruction's numba kernels on a small synthetic pair, so a
-user's first flash does not wait for the compiler (called by :mod:`studio.core.warmup`)."""
+user's first flash does not wait for the compiler (called by :mod:`studio.app.warmup`)."""
 
 from __future__ import annotations
 

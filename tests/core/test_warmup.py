@@ -4,12 +4,16 @@ from studio.core.warmup import warm_up
 
 
 def test_warm_up_reports_progress_to_the_end():
+    """The whole studio's warm-up (the GUI's and bootstrap's) covers the core and the stereo."""
+    from studio.app.warmup import warm_up as warm_up_all
+
     seen = []
-    seconds = warm_up(lambda f, m: seen.append((f, m)))
+    seconds = warm_up_all(lambda f, m: seen.append((f, m)))
     assert seconds > 0
     fractions = [f for f, _ in seen]
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
     assert any("temporal" in m for _, m in seen) and any("skin fit" in m for _, m in seen)
+    assert any("stereo" in m for _, m in seen)
 
 
 def test_large_textures_use_the_warmed_up_kernels_without_compiling():

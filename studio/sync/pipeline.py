@@ -51,7 +51,25 @@ class SyncRun:
     seconds: float = 0.0
 
     def warnings(self) -> list[str]:
-        return [w for rs in self.recordings.values() for c in rs.cameras.values() for w in c.warnings]
+        """Every warning, once: the same camera's same warning in several recordings (a camera
+        without radiometric calibration warns in every recording) becomes one line naming the
+        recordings, so a 9-recording session does not print 54 lines for 6 cameras."""
+        groups: dict[str, list[str]] = {}   # warning without its recording → recordings
+        for name, rs in self.recordings.items():
+            prefix = f"recording {name!r}, "
+            for c in rs.cameras.values():
+                for w in c.warnings:
+                    if w.startswith(prefix):
+                        groups.setdefault(w[len(prefix):], []).append(name)
+                    else:
+                        groups.setdefault(w, [])
+        out = []
+        for text, recs in groups.items():
+            if not recs:
+                out.append(text)
+            else:
+                out.append(f"recording{'s' if len(recs) > 1 else ''} {', '.join(repr(r) for r in recs)}, {text}")
+        return out
 
     def summary_rows(self) -> list[dict]:
         """One row per recording and camera (for tables and ``--json``)."""

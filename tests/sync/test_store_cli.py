@@ -49,3 +49,21 @@ def test_cli_table_and_bad_input(session_copy, capsys):
     session_copy.joinpath(sync_path("calibration-colorchecker24")).write_text("{not json")
     with pytest.raises(SyncStoreError, match="colorchecker24"):
         load_sync(session_copy)
+
+
+def test_the_same_warning_in_every_recording_is_printed_once_naming_the_recordings():
+    """A camera without radiometric calibration warns in each recording; the run says it once."""
+    from types import SimpleNamespace as NS
+
+    from studio.sync.pipeline import SyncRun
+
+    def rec(name, *extra):
+        w = f"recording {name!r}, camera cam2: it has no radiometric calibration; nominal curve"
+        return NS(cameras={"cam2": NS(warnings=[w, *extra]), "cam1": NS(warnings=[])})
+
+    run = SyncRun(session=None, recordings={
+        "neutral": rec("neutral"), "flush": rec("flush", "recording 'flush', camera cam2: the camera started late"),
+        "chart": rec("chart")})
+    assert run.warnings() == [
+        "recordings 'neutral', 'flush', 'chart', camera cam2: it has no radiometric calibration; nominal curve",
+        "recording 'flush', camera cam2: the camera started late"]

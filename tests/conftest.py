@@ -83,6 +83,12 @@ def pytest_runtest_teardown(item):
     if beat is not None:
         beat.stop()
     yield
+    if beat is not None:
+        # the closed windows of this test are cyclic garbage (tens of thousands of Qt wrappers):
+        # free them now, on the GUI thread, rather than in the next test's first collection
+        import gc
+
+        gc.collect()
 
 
 def pytest_terminal_summary(terminalreporter):

@@ -14,25 +14,22 @@ _collector = None
 def make_app(argv: list[str] | None = None) -> QApplication:
     """Return the running QApplication or create one, with the studio's pyqtgraph defaults and
     the cyclic garbage collection moved to the GUI thread."""
-    global _collector
     app = QApplication.instance() or QApplication(argv if argv is not None else sys.argv[:1])
     app.setApplicationName("studio")
     app.setOrganizationName("six-primary-studio")
     # Row-major images (our arrays are (rows, cols)), antialiased curves.
     pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
     if _collector is None:
-        # Why: Python's cyclic collector runs in whichever thread happens to allocate. When an
-        # engine worker (decoding a JSON, say) triggers it, it frees the Qt wrappers of closed
-        # widgets (pyqtgraph items are full of cycles) on that worker: Qt objects destroyed off
-        # their thread, and a lock-order deadlock between shiboken and the GIL that froze the
-        # whole suite in CI (GUI thread waiting for the GIL in a timer slot, worker holding it
-        # inside json.loads). pyqtgraph's collector turns automatic collection off and collects
-        # from a GUI-thread timer with the same generation thresholds; every 100 ms keeps each
-        # collection small (a worker allocates few objects in that time).
-        from pyqtgraph.util.garbage_collector import GarbageCollector
-
-        _collector = GarbageCollector(interval=0.1)
+        _collect_on_the_gui_thread()
     return app
+
+
+def _collect_on_the_gui_thread() -> None:
+    """Cyclic garbage collection from now on only on the GUI thread (studio.gui.collector)."""
+    global _collector
+    from studio.gui.collector import GuiThreadCollector
+
+    _collector = GuiThreadCollector()
 
 
 def run_gui(setup=None) -> int:

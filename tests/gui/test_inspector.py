@@ -181,20 +181,25 @@ def test_each_map_keeps_its_own_range_and_colormap_and_rgb_tabs_leave_auto_alone
     _load_sample(inspector, qtbot, 128)
     _run(inspector, qtbot, "six")
     view = inspector.view
-    inspector.show_map("hemoglobin")
-    view.auto.setChecked(False)
-    view.lo.setValue(0.5)
-    view.hi.setValue(1.5)
-    view.cmap.setCurrentText("turbo")
-    inspector.show_map("melanin")                   # the manual range and colormap stay with hemoglobin
+
+    def act(fn, *args):   # one user action per event-loop turn (the heartbeat measures each)
+        fn(*args)
+        qtbot.wait(20)
+
+    act(inspector.show_map, "hemoglobin")
+    act(view.auto.setChecked, False)
+    act(view.lo.setValue, 0.5)
+    act(view.hi.setValue, 1.5)
+    act(view.cmap.setCurrentText, "turbo")
+    act(inspector.show_map, "melanin")                   # the manual range and colormap stay with hemoglobin
     assert view.auto.isChecked() and view.cmap.currentText() == "cividis"
     assert view.levels() != pytest.approx((0.5, 1.5))
     # the pointer over the image while an RGB tab is shown must not switch auto range off
     QCursor.setPos(view.graphics.mapToGlobal(view.graphics.rect().center()))
-    inspector.show_map("clear")
-    inspector.show_map("melanin")
+    act(inspector.show_map, "clear")
+    act(inspector.show_map, "melanin")
     assert view.auto.isChecked()
-    inspector.show_map("hemoglobin")
+    act(inspector.show_map, "hemoglobin")
     assert not view.auto.isChecked() and view.cmap.currentText() == "turbo"
     assert view.levels() == pytest.approx((0.5, 1.5))
 

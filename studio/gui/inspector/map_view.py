@@ -55,6 +55,50 @@ def display_rgb8(linear: np.ndarray) -> np.ndarray:
     return lut[idx]
 
 
+#: maps wider or taller than this are shown, zoomed out, through a stride-2 copy: pyqtgraph
+#: otherwise averages the full 2048² map down to the screen at every paint (≈ 60 ms of GUI
+#: thread); zoomed in past 1:2 the full map is shown
+LOD_PX = 1536
+
+
+def auto_levels_of(data: np.ndarray, symmetric: bool = False) -> tuple[float, float]:
+    """1st-99th percentile of the finite values of a map (symmetric about 0 for difference maps).
+
+    Subsampled to ≤ 400k values before masking: that pins the percentiles to well under a
+    histogram bin, and keeps it short where it runs on the GUI thread."""
+    vals = data.ravel()
+    if vals.size > 400_000:
+        vals = vals[:: vals.size // 400_000]
+    vals = vals[np.isfinite(vals)]
+    if vals.size == 0:
+        return 0.0, 1.0
+    lo, hi = np.percentile(vals, [1, 99])
+    if symmetric:
+        m = max(abs(lo), abs(hi), 1e-9)
+        return -m, m
+    return float(lo), float(hi if hi > lo else lo + 1e-6)
+
+
+class PreparedMap:
+    """A map ready to show: ``data`` (H, W) float32 in display units (stored × the map's scale),
+    ``coarse`` its contiguous stride-2 copy for a zoomed-out view of a large map (or None) and
+    ``levels`` its automatic range. Made by :func:`prepare_map` with numpy only, so an engine
+    worker makes it and the GUI thread only hands arrays to pyqtgraph."""
+
+    __slots__ = ("data", "coarse", "levels")
+
+    def __init__(self, data: np.ndarray, coarse: np.ndarray | None, levels: tuple[float, float]):
+        self.data, self.coarse, self.levels = data, coarse, levels
+
+
+def prepare_map(name: str, data: np.ndarray) -> PreparedMap:
+    """Scale a stored map (H, W) to display units and compute what showing it needs (any thread)."""
+    _cmap, symmetric, scale, _unit = MAP_STYLE.get(name, ("viridis", False, 1.0, ""))
+    shown = data if scale == 1.0 and data.dtype == np.float32 else np.multiply(data, scale, dtype=np.float32)
+    coarse = np.ascontiguousarray(shown[::2, ::2]) if max(shown.shape[:2]) > LOD_PX else None
+    return PreparedMap(shown, coarse, auto_levels_of(shown, symmetric))
+
+
 class MapView(QWidget):
     """Shows one map; the caller gives data with :meth:`show_map`."""
 
@@ -128,8 +172,9 @@ class MapView(QWidget):
         self.auto.toggled.connect(lambda _on: self._remember())
 
     # -- data --------------------------------------------------------------------------------
-    def show_map(self, name: str, data: np.ndarray) -> None:
-        """Display a map (H, W) or an RGB texture (H, W, 3) in linear units."""
+    def show_map(self, name: str, data: np.ndarray, prepared: PreparedMap | None = None) -> None:
+        """Display a map (H, W) or an RGB texture (H, W, 3) in linear units; ``prepared`` (from
+        :func:`prepare_map` on a worker) spares the GUI thread the scaling and the percentiles."""
         first = self.data is None or self.data.shape[:2] != data.shape[:2]
         self._remember()
         self.name = name
@@ -148,7 +193,9 @@ class MapView(QWidget):
                 if first:
                     self._frame(data)
                 return
-            self.data = data if scale == 1.0 and data.dtype == np.float32 else np.multiply(data, scale, dtype=np.float32)
+            if prepared is None:
+                prepared = prepare_map(name, data)
+            self.data = prepared.data
             state = self.view_state.get(name, {"auto": True, "cmap": cmap})
             self.hist.show()
             for w in (self.cmap, self.auto):
@@ -158,9 +205,9 @@ class MapView(QWidget):
             self.auto.setChecked(state["auto"])
             for box in (self.lo, self.hi):
                 box.setEnabled(not state["auto"])
-            self._set_image(self.data)
             self._gradient(state["cmap"])
-            lo_hi = self.auto_levels(symmetric) if state["auto"] or "levels" not in state else state["levels"]
+            lo_hi = prepared.levels if state["auto"] or "levels" not in state else state["levels"]
+            self._set_image(self.data, lo_hi, prepared.coarse)
         finally:
             self._updating = False
         self.set_levels(*lo_hi)
@@ -168,13 +215,8 @@ class MapView(QWidget):
         if first:
             self._frame(data)
 
-    #: maps wider or taller than this are shown, zoomed out, through a stride-2 view (no copy):
-    #: pyqtgraph otherwise averages the full 2048² map down to the screen at every paint (≈ 60 ms
-    #: of GUI thread); zoomed in past 1:2 the full map is shown
-    LOD_PX = 1536
-
-    def _set_image(self, data: np.ndarray, levels=None) -> None:
-        self._full, self._full_levels = data, levels
+    def _set_image(self, data: np.ndarray, levels=None, coarse: np.ndarray | None = None) -> None:
+        self._full, self._full_levels, self._coarse = data, levels, coarse
         self._lod = None
         self._choose_lod(force=True)
 
@@ -183,7 +225,7 @@ class MapView(QWidget):
         if data is None:
             return
         h, w = data.shape[:2]
-        coarse = max(h, w) > self.LOD_PX
+        coarse = max(h, w) > LOD_PX
         if coarse:
             (x0, x1), _ = self.view.viewRange()
             px = max(self.view.width(), 1.0)
@@ -193,7 +235,8 @@ class MapView(QWidget):
             return
         self._lod = lod
         extra = {} if self._full_levels is None else {"levels": self._full_levels}
-        self.image.setImage(data[::lod, ::lod], autoLevels=False, autoDownsample=lod == 1, **extra)
+        shown = data if lod == 1 else (self._coarse if self._coarse is not None else data[::lod, ::lod])
+        self.image.setImage(shown, autoLevels=False, autoDownsample=lod == 1, **extra)
         self.image.setRect(0, 0, w, h)
 
     def _frame(self, data) -> None:
@@ -204,22 +247,10 @@ class MapView(QWidget):
         self.roi.setSize([w * 0.12, h * 0.12])
 
     def auto_levels(self, symmetric: bool = False) -> tuple[float, float]:
-        """1st-99th percentile of finite values (symmetric about 0 for difference maps)."""
+        """The shown map's automatic range (:func:`auto_levels_of`)."""
         if self.data is None:
             return 0.0, 1.0
-        # subsample before masking: a 4-Mtexel map is read on the GUI thread, and 400k values
-        # pin the 1st/99th percentiles to well under a histogram bin
-        vals = self.data.ravel()
-        if vals.size > 400_000:
-            vals = vals[:: vals.size // 400_000]
-        vals = vals[np.isfinite(vals)]
-        if vals.size == 0:
-            return 0.0, 1.0
-        lo, hi = np.percentile(vals, [1, 99])
-        if symmetric:
-            m = max(abs(lo), abs(hi), 1e-9)
-            return -m, m
-        return float(lo), float(hi if hi > lo else lo + 1e-6)
+        return auto_levels_of(self.data, symmetric)
 
     def set_levels(self, lo: float, hi: float) -> None:
         self._updating = True

@@ -22,7 +22,7 @@ from studio.app.inspector import MODES, invert_mode, saturation_limit
 from studio.core.chromophores import DEFAULT_NOISE
 from studio.core.primaries import SixPrimaryModel
 from studio.engine import chromophore_steps as steps
-from studio.gui.inspector.map_view import MAP_STYLE, MapView, display_rgb8
+from studio.gui.inspector.map_view import MAP_STYLE, MapView, display_rgb8, prepare_map
 from studio.gui.inspector.probe import ProbeWidget
 from studio.gui.inspector.roi_stats import RoiTable, roi_statistics
 
@@ -42,6 +42,34 @@ def _with_display(fn, pixels_of):
 
     job.__name__ = getattr(fn, "__name__", "job")
     return job
+
+
+def _with_prepared_maps(fn):
+    """A job running ``fn`` (an inversion returning a ChromophoreResult) and then, on the same
+    worker thread, every map tab's :class:`PreparedMap`: returns ``(result, {tab: prepared})``.
+    Scaling 4-Mtexel maps and their percentiles on the GUI thread held it 50–170 ms per run."""
+    def job(ctx, *args):
+        result = fn(ctx, *args)
+        prepared = {}
+        for key, _title in TABS:
+            data = _map_of(result, key)
+            if data is not None and data.ndim == 2:
+                prepared[key] = prepare_map(key, data)
+        return result, prepared
+
+    job.__name__ = getattr(fn, "__name__", "job")
+    return job
+
+
+def _map_of(result, key: str) -> np.ndarray | None:
+    """The result's map shown in tab ``key`` (None for the RGB tabs and absent Δ maps)."""
+    if key in ("clear", "filtered"):
+        return None
+    if key == "delta_hemoglobin":
+        return result.delta_hemoglobin
+    if key == "relative_change":
+        return result.relative_change
+    return getattr(result.maps, key)
 
 
 class InspectorPanel(QWidget):
@@ -65,6 +93,7 @@ class InspectorPanel(QWidget):
         self._job = None
         self._probed: tuple[int, int] | None = None
         self.display: dict[str, np.ndarray] = {}   # "clear" / "filtered" → uint8 RGB for the tabs
+        self.prepared: dict = {}                   # map tab → PreparedMap of the current result
         self._build()
 
     # -- layout ------------------------------------------------------------------------------
@@ -213,7 +242,7 @@ class InspectorPanel(QWidget):
     def _texture_ready(self) -> None:
         if not self.display or next(iter(self.display.values())).shape[:2] != self.pixels.shape[:2]:
             self._make_display()
-        self.result = None
+        self.result, self.prepared = None, {}
         self._reprobe()
         self.export_button.setEnabled(False)
         h, w = self.pixels.shape[:2]
@@ -262,7 +291,7 @@ class InspectorPanel(QWidget):
 
     def set_model(self, model: SixPrimaryModel) -> None:
         self.model = model
-        self.result = None
+        self.result, self.prepared = None, {}
         self._refresh_tabs()
         self.summary.setText(f"Camera pair: {model.name}")
 
@@ -280,7 +309,7 @@ class InspectorPanel(QWidget):
             return
         if self.model is None:
             self.model = SixPrimaryModel.from_library()
-        self._submit(invert_mode, self.pixels, self.model, mode, self.reference_pixels, self.noise.value(),
+        self._submit(_with_prepared_maps(invert_mode), self.pixels, self.model, mode, self.reference_pixels, self.noise.value(),
                      self.saturation, name=f"{mode} inversion", on_done=self._result_ready)
 
     def cancel(self) -> None:
@@ -288,7 +317,8 @@ class InspectorPanel(QWidget):
             self._job.job.cancel()
             self.progress.setFormat("cancelling…")
 
-    def _result_ready(self, result) -> None:
+    def _result_ready(self, out) -> None:
+        result, self.prepared = out
         self.result = result
         self.export_button.setEnabled(True)
         m = result.maps
@@ -345,11 +375,7 @@ class InspectorPanel(QWidget):
             return None if self.pixels is None else self.display.get(key)
         if self.result is None:
             return None
-        if key == "delta_hemoglobin":
-            return self.result.delta_hemoglobin
-        if key == "relative_change":
-            return self.result.relative_change
-        return getattr(self.result.maps, key)
+        return _map_of(self.result, key)
 
     def show_map(self, key: str) -> None:
         self.tabs.setCurrentIndex([k for k, _ in TABS].index(key))
@@ -359,7 +385,7 @@ class InspectorPanel(QWidget):
         key = self.current_map()
         data = self.map_data(key)
         if data is not None:
-            self.view.show_map(key, data)
+            self.view.show_map(key, data, self.prepared.get(key))
 
     def probe(self, row: int, col: int) -> dict:
         """Show texel (row, col) in the probe; returns what is shown."""

@@ -49,7 +49,9 @@ def test_take_sequence_starts_and_ends_dark(sim_name, tmp_path):
     ons = [r["t_dev_us"] for r in log if r["kind"] == "rx" and r.get("name") == "STROBE ON"]
     offs = [r["t_dev_us"] for r in log if r["kind"] == "rx" and r.get("name") == "STROBE OFF"]
     assert len(ons) == 5 and ons[0] - int(start.record["t"]) >= 0.3e6
-    assert ons[1] - ons[0] == pytest.approx(2.5e6 / 29.97, abs=5e3)
+    # the host times the marks (sleep_until on the link clock): never early, later on a loaded
+    # machine — the sync reads each mark's device time from the log, so later costs nothing
+    assert ons[1] - ons[0] >= 2.5e6 / 29.97 - 5e3
     assert int(stop.record["t"]) - offs[-1] >= 0.15e6
     takes = [r for r in log if r["kind"] == "take"]
     assert [t["action"] for t in takes] == ["start", "stop"]

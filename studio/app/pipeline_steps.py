@@ -1,0 +1,113 @@
+"""The processing steps of :mod:`studio.app.pipeline`, in dependency order, as they exist today.
+
+    calibrate radiometric (per camera)  →  sync (per recording)
+
+The radiometric calibration comes first because the synchronisation linearises every frame
+through the camera's calibrated tone curve (:mod:`studio.sync.tone`); geometric calibration,
+reconstruction and the per-flash maps join here as they land. Each node's ``inputs`` are every
+file its step reads for the subject, so a re-filmed chart or an edited rig log re-runs exactly what
+depends on it; its ``version`` changes when the step's code changes what it writes.
+"""
+
+from __future__ import annotations
+
+from studio.app.pipeline import Node, register_node
+from studio.session.session import Session
+
+__all__ = ["RADIOMETRIC", "SYNC"]
+
+
+# -- radiometric calibration, per camera --------------------------------------------------------------
+def _radiometric_subjects(session: Session) -> list[str]:
+    filmed = {cam for c in session.manifest.calibration.charts for cam in c.videos}
+    return [c.id for c in session.manifest.rig.cameras if c.id in filmed]
+
+
+def _radiometric_inputs(session: Session, camera: str) -> list[str]:
+    from studio.calibration.store import FOLDER
+
+    cal = session.manifest.calibration
+    files = [v.path for c in cal.charts for cam, v in c.videos.items() if cam == camera]
+    files += [im.path for ms in cal.multispectral for im in ms.images]
+    files += [ms.calibration for ms in cal.multispectral if ms.calibration]
+    return files + [f"{FOLDER}/corners.json"]   # the corners a supervisor clicked
+
+
+def _radiometric_outputs(session: Session, camera: str) -> list[str]:
+    from studio.calibration.store import calibration_path
+
+    return [calibration_path(camera)]
+
+
+def _radiometric_params(session: Session) -> dict:
+    """The options and the rig (cameras, filters, lights): the manifest file itself changes with
+    every artifact any step records, so the parts the calibration reads are keyed instead."""
+    import dataclasses
+
+    from studio.calibration.pipeline import CalibrationOptions
+    from studio.calibration.store import load_thresholds
+
+    return {"options": CalibrationOptions(thresholds=load_thresholds(session)).to_dict(),
+            "rig": dataclasses.asdict(session.manifest.rig)}
+
+
+def _radiometric_run(ctx, session: Session, cameras: list[str]) -> dict[str, str]:
+    from studio.calibration.errors import CalibrationInputError
+    from studio.calibration.pipeline import CalibrationOptions, calibrate_session
+    from studio.calibration.store import load_thresholds
+
+    try:
+        out = calibrate_session(ctx, session, cameras, CalibrationOptions(thresholds=load_thresholds(session)))
+    except CalibrationInputError as exc:   # common to every camera (no multispectral capture, say)
+        return {c: str(exc) for c in cameras}
+    return dict(out.errors)
+
+
+RADIOMETRIC = register_node(Node(
+    "calibrate radiometric", "Radiometric calibration", "camera", "1",
+    _radiometric_subjects, _radiometric_inputs, _radiometric_outputs, _radiometric_run, _radiometric_params))
+
+
+# -- strobe synchronisation, per recording ------------------------------------------------------------
+def _sync_subjects(session: Session) -> list[str]:
+    from studio.sync.events import recording_videos
+
+    return list(recording_videos(session)) if session.manifest.rig_log else []
+
+
+def _sync_inputs(session: Session, recording: str) -> list[str]:
+    from studio.calibration.store import calibration_path
+    from studio.sync.events import recording_videos
+
+    videos = recording_videos(session).get(recording, {})
+    return (list(videos.values()) + [session.manifest.rig_log]
+            + [calibration_path(c) for c in videos])   # the tone curves frames are linearised through
+
+
+def _sync_outputs(session: Session, recording: str) -> list[str]:
+    from studio.sync.store import sync_path
+
+    return [sync_path(recording)]
+
+
+def _sync_run(ctx, session: Session, recordings: list[str]) -> dict[str, str]:
+    from studio.sync.errors import SyncInputError
+    from studio.sync.pipeline import sync_session
+
+    try:
+        out = sync_session(ctx, session, recordings)
+    except SyncInputError as exc:
+        return {r: str(exc) for r in recordings}
+    failures = {}
+    for name in recordings:
+        rs = out.recordings.get(name)
+        if rs is None:
+            failures[name] = "not synchronised"
+        elif not any(c.status == "synced" for c in rs.cameras.values()):
+            failures[name] = "; ".join(w for c in rs.cameras.values() for w in c.warnings) or "no camera synced"
+    return failures
+
+
+SYNC = register_node(Node(
+    "sync", "Strobe synchronisation", "recording", "1",
+    _sync_subjects, _sync_inputs, _sync_outputs, _sync_run, after=("calibrate radiometric",)))

@@ -1,0 +1,175 @@
+"""`studio run` / `studio status` (studio.app.pipeline): steps keyed by their inputs, resumable.
+
+The real steps (radiometric calibration, sync) on the sync tests' virtual shoot, and the graph's
+rules on small steps of the test's own that read and write real files."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from studio.app import pipeline
+from studio.cli import main
+
+
+def _cli_json(*argv) -> tuple[int, dict]:
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main([*argv, "--json"])
+    return code, json.loads(buf.getvalue())
+
+
+def test_run_does_everything_once_then_nothing_and_redoes_only_what_is_missing(shoot, tmp_path):
+    root = tmp_path / "session"
+    shutil.copytree(shoot.session, root)
+    code, out = _cli_json("status", str(root))
+    assert code == 1 and {s["state"] for s in out["steps"]} == {"missing"}
+    code, out = _cli_json("run", str(root), "--quiet")
+    assert code == 0, out["failed"]
+    steps = {s["step"] for s in out["steps"]}
+    assert steps == {"calibrate radiometric", "sync"} and all(s["state"] == "done" for s in out["steps"])
+    assert len(out["ran"]) == len(out["steps"]) and out["skipped"] == 0
+    # an unchanged session: nothing to do
+    code, again = _cli_json("run", str(root), "--quiet")
+    assert code == 0 and again["ran"] == [] and again["skipped"] == len(out["steps"])
+    # a lost output is redone, and only it
+    (root / "sync" / "neutral.json").unlink()
+    code, st = _cli_json("status", str(root))
+    assert [(s["step"], s["subject"]) for s in st["steps"] if s["state"] != "done"] == [("sync", "neutral")]
+    code, redo = _cli_json("run", str(root), "--quiet")
+    assert code == 0 and redo["ran"] == [["sync", "neutral"]]
+
+
+def test_killed_mid_run_it_resumes_without_redoing_finished_steps(shoot, tmp_path):
+    root = tmp_path / "session"
+    shutil.copytree(shoot.session, root)
+    ledger = root / pipeline.LEDGER
+    proc = subprocess.Popen([sys.executable, "-m", "studio", "run", str(root), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:   # kill -9 once the first step is recorded (the sync is then running, or about to)
+        while proc.poll() is None:
+            try:
+                if "calibrate radiometric" in json.loads(ledger.read_text()):
+                    break
+            except (OSError, ValueError):
+                pass
+            try:
+                proc.wait(0.05)
+            except subprocess.TimeoutExpired:
+                pass
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    states = {(s.step, s.subject): s.state for s in pipeline.status(root)}
+    assert all(v == "done" for (step, _), v in states.items() if step == "calibrate radiometric")
+    assert set(states.values()) <= {"done", "missing", "stale"}   # never "running"
+    report = pipeline.run(None, root)
+    assert not report.failed and all(step == "sync" for step, _ in report.ran)
+    assert all(s.state == "done" for s in report.final)
+
+
+# -- the graph's rules, on steps of the test's own --------------------------------------------------------
+@pytest.fixture
+def graph(tmp_path, monkeypatch):
+    """Two steps over a session's ``in/<x>.txt`` files: ``upper`` (per file) → ``join`` (one
+    output of all); each appends to ``calls`` what it ran for."""
+    from studio.session import Calibration, Camera, Manifest, Rig, Session
+
+    root = tmp_path / "s"
+    rig = Rig("r", 29.97, [Camera("cam1", 1, 1, "left", None, "test", (64, 48), 29.97),
+                           Camera("cam2", 2, 1, "right", "bandpass-500-600", "test", (64, 48), 29.97)], [], {})
+    Session.create(root, Manifest("t", rig, [], Calibration(), [], None, {"kind": "synthetic"}))
+    (root / "in").mkdir()
+    for x in ("a", "b"):
+        (root / "in" / f"{x}.txt").write_text(x)
+    calls: list = []
+    params = {"suffix": "!"}
+
+    def upper_run(ctx, session, subjects):
+        calls.append(("upper", sorted(subjects)))
+        failures = {}
+        for x in subjects:
+            text = session.path(f"in/{x}.txt").read_text()
+            if text == "fail":
+                failures[x] = "cannot upper 'fail'"
+                continue
+            session.path("up").mkdir(exist_ok=True)
+            session.path(f"up/{x}.txt").write_text(text.upper() + params["suffix"])
+        return failures
+
+    def join_run(ctx, session, subjects):
+        calls.append(("join", subjects))
+        parts = sorted(p.read_text() for p in session.path("up").glob("*.txt"))
+        session.path("joined.txt").write_text("".join(parts))
+        return {}
+
+    monkeypatch.setattr(pipeline, "NODES", {})
+    pipeline.register_node(pipeline.Node(
+        "upper", "Upper", "file", "1", lambda s: sorted(p.stem for p in s.path("in").glob("*.txt")),
+        lambda s, x: [f"in/{x}.txt"], lambda s, x: [f"up/{x}.txt"], upper_run, lambda s: dict(params)))
+    pipeline.register_node(pipeline.Node(
+        "join", "Join", "session", "1", lambda s: ["session"],
+        lambda s, _x: sorted(f"up/{p.name}" for p in s.path("up").glob("*.txt")),
+        lambda s, _x: ["joined.txt"], join_run, after=("upper",)))
+    return root, calls, params
+
+
+def test_a_changed_input_parameter_or_version_reruns_only_what_depends_on_it(graph, monkeypatch):
+    root, calls, params = graph
+    pipeline.run(None, root)
+    assert calls == [("upper", ["a", "b"]), ("join", ["session"])]
+    assert (root / "joined.txt").read_text() == "A!B!"
+    calls.clear()
+    assert pipeline.run(None, root).ran == [] and calls == []
+    (root / "in" / "b.txt").write_text("bee")                      # one input changed
+    assert {(s.step, s.subject): s.state for s in pipeline.status(root)}[("upper", "b")] == "stale"
+    pipeline.run(None, root)
+    assert calls == [("upper", ["b"]), ("join", ["session"])] and (root / "joined.txt").read_text() == "A!BEE!"
+    calls.clear()
+    params["suffix"] = "?"                                         # a parameter: every subject
+    pipeline.run(None, root, until="upper")
+    assert calls == [("upper", ["a", "b"])]
+    calls.clear()
+    node = pipeline.NODES["join"]                                  # the step's code changed
+    from dataclasses import replace
+
+    monkeypatch.setitem(pipeline.NODES, "join", replace(node, version="2"))
+    pipeline.run(None, root, only="join")
+    assert calls == [("join", ["session"])] and (root / "joined.txt").read_text() == "A?BEE?"
+
+
+def test_a_failure_is_recorded_with_its_error_and_retried_the_next_run(graph):
+    root, calls, _ = graph
+    (root / "in" / "c.txt").write_text("fail")
+    report = pipeline.run(None, root)
+    assert report.failed == {("upper", "c"): "cannot upper 'fail'"}
+    rows = {(s.step, s.subject): s for s in pipeline.status(root)}
+    assert rows[("upper", "c")].state == "failed" and "cannot upper" in rows[("upper", "c")].detail
+    assert rows[("upper", "a")].state == "done"
+    calls.clear()
+    (root / "in" / "c.txt").write_text("sea")
+    pipeline.run(None, root)
+    assert calls[0] == ("upper", ["c"])
+
+
+def test_outputs_made_outside_the_pipeline_are_stale_and_unknown_steps_are_named(graph):
+    root, _calls, _ = graph
+    (root / "up").mkdir()
+    (root / "up" / "a.txt").write_text("by hand")
+    rows = {(s.step, s.subject): s for s in pipeline.status(root)}
+    assert rows[("upper", "a")].state == "stale" and "outside" in rows[("upper", "a")].detail
+    with pytest.raises(KeyError, match="no step named 'mesh'"):
+        pipeline.order(until="mesh")

@@ -231,7 +231,7 @@ class SessionBrowser(QWidget):
         fps = {c.id: c.frame_rate for c in m.rig.cameras}
         groups = [("Takes", [(t.name, t.expression, t.videos) for t in m.takes]),
                   ("Colour charts", [(f"chart {c.chart}", "", c.videos) for c in m.calibration.charts]),
-                  ("ChArUco boards", [(f"board, pair {b.pair}", "", b.videos) for b in m.calibration.boards])]
+                  ("ChArUco boards", [(f"board, pair {b.pair}" if b.pair else "board, whole rig", "", b.videos) for b in m.calibration.boards])]
         first = None
         for title, recordings in groups:
             if not recordings:

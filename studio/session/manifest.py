@@ -9,6 +9,7 @@ convention; only the manifest's paths are authoritative)::
     calibration/charts/<chart>/<camera>.mp4     colour charts filmed by every camera
     calibration/multispectral/<chart>/...png    33 bands × exposures of the charts
     calibration/board/pair<k>/<camera>.mp4      ChArUco board moved through the volume
+    calibration/board/rig/<camera>.mp4          the board held where every pair sees it (pair 0)
     derived/...                      artifacts written by later stages
 
 Schema (``schema_version`` 1)::
@@ -28,6 +29,8 @@ Schema (``schema_version`` 1)::
          "multispectral": [{"chart", "camera", "bit_depth", "calibration": path | null,
                             "images": [{"band_nm", "exposure_ms", "path"}]}],
          "boards": [{"pair", "board": {...}, "videos": {camera id: {"path", "frames"}}}]},
+       (a board capture's ``pair`` 0 is a rig-wide sweep: the board seen by several pairs at once,
+       which links the pairs' geometric calibrations into one rig frame)
      "artifacts": [{"name", "kind", "path", "step", "created", "params": {...}}]}
 
 Times ``start``/``stop`` are host wall-clock seconds (Unix) of the take records in the rig log.
@@ -132,9 +135,14 @@ class MultispectralCapture:
 
 @dataclass
 class BoardCapture:
-    pair: int
+    pair: int                         # 0: a rig-wide sweep (several pairs see the board at once)
     board: dict[str, Any]
     videos: dict[str, Video]
+
+    @property
+    def recording(self) -> str:
+        """The recording's name in the rig log and the synchronisation."""
+        return "calibration-board-rig" if self.pair == 0 else f"calibration-board-pair{self.pair}"
 
 
 @dataclass
@@ -400,8 +408,8 @@ def _parse(data: Any) -> tuple[Manifest | None, list[str]]:
         w = f"calibration.boards[{i}]"
         P.unknown(w, b, {"pair", "board", "videos"})
         pair = P.get(w, b, "pair", int, default=0)
-        if pair not in pairs:
-            P.bad(f"{w}.pair", f"no stereo pair {pair} in the rig")
+        if pair not in pairs and pair != 0:
+            P.bad(f"{w}.pair", f"no stereo pair {pair} in the rig (0: a rig-wide sweep)")
         videos = P.videos(w, b)
         check_cams(w, videos)
         cal.boards.append(BoardCapture(pair or 0, P.get(w, b, "board", dict, default={}) or {}, videos))

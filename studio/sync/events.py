@@ -14,7 +14,7 @@ truth uses too). ``micros()`` is 32-bit and wraps every 2³² µs ≈ 71.6 min; 
 unwrapped in log order, so a shoot longer than that still has one monotone clock.
 
 Which videos belong to a recording: a take's videos carry its name; a chart capture is the
-recording ``calibration-<chart>`` and a board sweep ``calibration-board-pair<k>`` (the names the
+recording ``calibration-<chart>`` and a board sweep ``calibration-board-pair<k>`` (``calibration-board-rig`` the rig-wide one; the names the
 capture sequence gives them, :mod:`studio.synth.synthesize`).
 """
 
@@ -167,5 +167,5 @@ def recording_videos(session: Session) -> dict[str, dict[str, str]]:
     for c in m.calibration.charts:
         out[f"calibration-{c.chart}"] = {cam: v.path for cam, v in c.videos.items()}
     for b in m.calibration.boards:
-        out[f"calibration-board-pair{b.pair}"] = {cam: v.path for cam, v in b.videos.items()}
+        out[b.recording] = {cam: v.path for cam, v in b.videos.items()}
     return out

@@ -14,6 +14,11 @@ translation of the grid and also covering the entire space" (thesis §5.4).
 Board frame (OpenCV's): origin at the board's top-left corner, x right, y down, z into the
 board; ``pose(t)`` returns the planar target's pose (centre frame: x right, y up, z out of the
 front), and :meth:`ChArUcoSpec.corners_local` converts OpenCV corner coordinates to it.
+
+Pair 0 is the **rig-wide sweep**: the board held at the face, facing the front (between the
+pairs' views), moved less (±25 mm, ±20 mm, ±40 mm, ±12°) so that most flashes show it to every
+camera at once — the common views that link the four pairs into one rig frame (thesis §5.4
+calibrates the pairs together the same way: one board seen by the whole array).
 """
 
 from __future__ import annotations
@@ -77,14 +82,19 @@ def board_texture(spec: ChArUcoSpec, px_per_mm: float = 6.0) -> np.ndarray:
 
 
 class BoardMotion:
-    """A seeded smooth sweep of the board in front of stereo pair ``pair`` over ``duration`` s."""
+    """A seeded smooth sweep of the board in front of stereo pair ``pair`` over ``duration`` s
+    (pair 0: the rig-wide sweep, module docstring)."""
+
+    #: sweep amplitudes: lateral, vertical, depth (mm), tilts about x, y, z (deg)
+    PAIR_AMPLITUDE = (60.0, 45.0, 70.0, 32.0, 32.0, 15.0)
+    RIG_AMPLITUDE = (25.0, 20.0, 40.0, 12.0, 12.0, 8.0)
 
     def __init__(self, spec: ChArUcoSpec, pair: int, duration: float, seed: int):
         self.spec = spec
         self.target = PlanarTarget(spec.width_mm, spec.height_mm, grid=40)
         self.duration = float(duration)
         rng = np.random.default_rng([int(seed), 53, int(pair)])
-        az, el, (ox, oy) = PAIR_VIEWS[pair]
+        az, el, (ox, oy) = PAIR_VIEWS[pair] if pair else (0.0, -2.0, (0.0, -20.0))
         a, e = np.radians(az), np.radians(el)
         self.toward = np.array([np.sin(a) * np.cos(e), np.sin(e), np.cos(a) * np.cos(e)])
         self.centre = FACE_CENTRE + np.array([ox, oy, 0.0]) + 40.0 * self.toward
@@ -94,7 +104,7 @@ class BoardMotion:
         self.r_base = np.stack([r_cam[0], -r_cam[1], -r_cam[2]], axis=1)
         self.freq = rng.uniform(0.6, 1.4, 6) / max(self.duration, 1e-3)
         self.phase = rng.uniform(0, 2 * np.pi, 6)
-        self.amp = np.array([60.0, 45.0, 70.0, 32.0, 32.0, 15.0])  # mm, mm, mm, deg, deg, deg
+        self.amp = np.array(self.PAIR_AMPLITUDE if pair else self.RIG_AMPLITUDE)  # mm, mm, mm, deg, deg, deg
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(R, t): board centre frame → world at time t (s)."""

@@ -30,6 +30,11 @@ class Preset:
     crf: int = 18                     # H.264 quality
     blur_sigma: float = 0.5           # lens + optical low-pass blur, pixels
     target_supersample: int = 2       # sub-pixels of the charts and the board (sharp edges)
+    rig_board_frames: int | None = None  # flashes of the rig-wide board sweep (None: board_frames)
+
+    @property
+    def rig_board_flashes(self) -> int:
+        return self.board_frames if self.rig_board_frames is None else int(self.rig_board_frames)
 
     def with_overrides(self, frames: int | None = None, expressions: tuple[str, ...] | None = None) -> "Preset":
         p = self

@@ -6,7 +6,8 @@ place only when everything is written — a cancelled or crashed run leaves no h
 
 The shoot, in order, as on a real stage (thesis §4.2, §5.4–5.5): the rig is connected and the
 LEDs set to strobe at the frame rate; both colour charts are filmed by all eight cameras; the
-ChArUco board is swept in front of each stereo pair; the multispectral camera images both charts
+ChArUco board is swept in front of each stereo pair, then held at the face for all eight (the
+rig-wide sweep that links the pairs); the multispectral camera images both charts
 (33 bands × 3 exposures); then the takes — neutral first, then the expressions — each a REC
 START, a dark lead-in, the strobe's flashes, a dark tail, REC STOP (the dark ends are what strobe
 synchronisation measures: :meth:`studio.synth.rig_script.VirtualHost.record`), logged by the rig log.
@@ -219,18 +220,21 @@ def _shoot_with(p, seed, s_dir, truth, filt, mesh_path, face, maps, rig, rendere
         rep = prog("boards")
         spec = ChArUcoSpec()
         pairs = sorted({c.pair for c in rig.cameras})
-        for i, k in enumerate(pairs):
-            cams = list(rig.pair(k))
-            timing = record(f"calibration-board-pair{k}", "", p.board_frames)
-            motion = BoardMotion(spec, k, p.board_frames * period, seed)
+        # each pair's sweep, then the rig-wide one (pair 0: every camera films it) that links them
+        sweeps = [(k, list(rig.pair(k)), p.board_frames, f"pair{k}") for k in pairs]
+        sweeps.append((0, list(rig.cameras), p.rig_board_flashes, "rig"))
+        for i, (k, cams, n_flashes, folder) in enumerate(sweeps):
+            name = f"calibration-board-{folder}"
+            timing = record(name, "", n_flashes)
+            motion = BoardMotion(spec, k, n_flashes * period, seed)
             poses = []
-            rel, paths = rel_videos(f"calibration/board/pair{k}", cams)
+            rel, paths = rel_videos(f"calibration/board/{folder}", cams)
             filmed = film(BoardScene(motion, rig, p.target_supersample, p.blur_sigma), cams, timing, paths,
                           seed * 1000 + 21 + k, crf=p.crf,
                           on_flash=lambda f, tf, imgs, aux, tm=timing, mo=motion: poses.append(
                               {"R": mo.pose(tf - tm.strobe_on)[0].tolist(),
                                "t": mo.pose(tf - tm.strobe_on)[1].tolist()}),
-                          progress=lambda f, m, i=i: rep((i + f) / len(pairs), m))
+                          progress=lambda f, m, i=i: rep((i + f) / len(sweeps), m))
             cal.boards.append(BoardCapture(k, spec.to_dict(), {c: Video(rel[c], filmed.frames(c)) for c in rel}))
             frames_written += sum(filmed.frames(c.id) for c in cams)
             recordings[timing.name] = {"kind": "board", "pair": k, "board": spec.to_dict(),

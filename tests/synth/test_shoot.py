@@ -43,7 +43,7 @@ def test_session_on_disk(session, shoot):
     assert {k: (a.id, b.id, b.filter) for k, (a, b) in m.rig.pairs().items()}[3] == ("cam5", "cam6", library.DEFAULT_FILTER)
     assert [t.name for t in m.takes] == ["anger"]
     assert {c.chart for c in m.calibration.charts} == {"colorchecker24", "sg140"}
-    assert sorted(b.pair for b in m.calibration.boards) == [1, 2, 3, 4]
+    assert sorted(b.pair for b in m.calibration.boards) == [0, 1, 2, 3, 4]   # 0: the rig-wide sweep
     assert len(m.calibration.multispectral[0].images) == 33 * 3
     # every video decodes to the manifest's frame count and resolution
     assert session.verify_videos() == []

@@ -1,0 +1,274 @@
+"""Every camera's pose in one rig frame, from board views several cameras share.
+
+A *view* is one strobe flash of one board recording (``"<recording>:<flash>"``): the flash is
+one instant, so every camera that sees the board in it sees the same board pose. Method:
+
+1. each camera's board pose per view with its intrinsics fixed (``solvePnP``, IPPE then LM);
+2. per pair of cameras with common views, their relative pose with ``cv2.stereoCalibrate``
+   (``CALIB_FIX_INTRINSIC``; the corners both cameras saw); the pairs are linked along the
+   spanning tree that maximises shared corners (Prim), from the reference camera — the rig-wide
+   board sweep is what links the four stereo pairs (each pair's own sweep is seen by it alone);
+3. one **bundle adjustment** over every camera pose (but the reference's) and every board pose:
+   the corners' reprojection error (px, through each camera's fixed K and distortion) minimised
+   with ``scipy.optimize.least_squares`` (trust-region reflective, the Jacobian's sparsity given,
+   Huber loss at 1 px so a stray corner cannot pull the rig; Triggs et al. 2000, "Bundle
+   adjustment — a modern synthesis", §3–4). Intrinsics stay those each camera's own views chose
+   (:mod:`.intrinsics`): the joint solve cannot trade a focal length against a distance.
+   1σ of each pose parameter from the Gauss–Newton covariance ``s²·(JᵀJ)⁻¹`` at the solution
+   (``s²`` the residual variance per degree of freedom).
+
+**Rig frame** (stored in every camera's provenance): the reference camera's (the rig's first
+camera, e.g. cam1) — origin at its optical centre, OpenCV axes (x right, y down, z forward),
+millimetres (the board's unit); ``x_camera = R · X_rig + t``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+from scipy.spatial.transform import Rotation
+
+from studio.calibration.errors import CalibrationInputError
+from studio.calibration.geometric.detect import MIN_CORNERS, BoardDetection
+
+__all__ = ["ExtrinsicsResult", "PairLinkError", "calibrate_rig", "project", "rig_frame_text",
+           "project_many", "MIN_COMMON_VIEWS"]
+
+#: common views two cameras need for their relative pose to count as a link
+MIN_COMMON_VIEWS = 3
+#: Huber loss scale (px): residuals beyond it count linearly
+HUBER_PX = 1.0
+
+
+class PairLinkError(CalibrationInputError):
+    """Cameras that share no board view with the rest: their pose in the rig is unknown."""
+
+
+def rig_frame_text(reference: str) -> str:
+    return (f"camera {reference}'s frame: origin at its optical centre, OpenCV axes (x right, y down, "
+            "z forward), millimetres; x_camera = R @ X_rig + t")
+
+
+@dataclass
+class ExtrinsicsResult:
+    """Every camera's pose in the rig frame (module docstring).
+
+    ``R`` camera → (3, 3), ``t`` camera → (3,) mm, rig → camera; ``sigma`` camera → 1σ of
+    ``rx, ry, rz`` (rad, rotation vector) and ``tx, ty, tz`` (mm); ``rms`` camera → reprojection RMS
+    px after the adjustment; ``views`` camera → views used; ``links`` the spanning tree's edges
+    (camera a, camera b, common views, stereoCalibrate RMS px); ``board_poses`` view → (R, t)
+    board → rig; ``reference`` the camera defining the rig frame.
+    """
+
+    reference: str
+    R: dict[str, np.ndarray]
+    t: dict[str, np.ndarray]
+    sigma: dict[str, dict[str, float]]
+    rms: dict[str, float]
+    views: dict[str, list[str]]
+    links: list[tuple[str, str, int, float]]
+    board_poses: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    rms_total: float = float("nan")
+
+    @property
+    def rig_frame(self) -> str:
+        return rig_frame_text(self.reference)
+
+    def centre(self, cam: str) -> np.ndarray:
+        return -self.R[cam].T @ self.t[cam]
+
+
+def project(points_cam: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """OpenCV's pinhole + (k1, k2, p1, p2, k3) projection of camera-frame points (N, 3) mm → (N, 2) px
+    (the model of ``cv2.projectPoints``, vectorised for the adjustment)."""
+    d = np.zeros(5)
+    d[:min(5, np.size(dist))] = np.ravel(dist)[:5]
+    n = len(points_cam)
+    return project_many(np.asarray(points_cam, dtype=np.float64), np.broadcast_to(K, (n, 3, 3)),
+                        np.broadcast_to(d, (n, 5)))
+
+
+def project_many(X: np.ndarray, K: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """:func:`project` with a K (N, 3, 3) and distortion (N, 5) per point."""
+    x, y = X[:, 0] / X[:, 2], X[:, 1] / X[:, 2]
+    r2 = x * x + y * y
+    k1, k2, p1, p2, k3 = d.T
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([K[:, 0, 0] * xd + K[:, 0, 1] * yd + K[:, 0, 2], K[:, 1, 1] * yd + K[:, 1, 2]], axis=1)
+
+
+def _pose(det: BoardDetection, K, dist):
+    ok, rvec, tvec = cv2.solvePnP(det.object_points, det.image_points, K, dist, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        return None
+    rvec, tvec = cv2.solvePnPRefineLM(det.object_points, det.image_points, K, dist, rvec, tvec)
+    return cv2.Rodrigues(rvec)[0], tvec.ravel()
+
+
+def _common(da: BoardDetection, db: BoardDetection):
+    ids, ia, ib = np.intersect1d(da.ids, db.ids, return_indices=True)
+    return ids, da.object_points[ia], da.image_points[ia], db.image_points[ib]
+
+
+def _stereo(dets_a, dets_b, intr_a, intr_b, size):
+    """x_b = R·x_a + T from the views both saw (≥ 4 common corners each)."""
+    obj, pa, pb = [], [], []
+    for da, db in zip(dets_a, dets_b):
+        _, o, a, b = _common(da, db)
+        if len(o) >= 4:
+            obj.append(o.astype(np.float32))
+            pa.append(a.astype(np.float32).reshape(-1, 1, 2))
+            pb.append(b.astype(np.float32).reshape(-1, 1, 2))
+    if len(obj) < MIN_COMMON_VIEWS:
+        return None
+    (Ka, da_), (Kb, db_) = intr_a, intr_b
+    out = cv2.stereoCalibrate(obj, pa, pb, Ka, da_, Kb, db_, size, flags=cv2.CALIB_FIX_INTRINSIC,
+                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-10))
+    rms, R, T = out[0], out[5], out[6]
+    return float(rms), np.asarray(R), np.asarray(T).ravel(), len(obj)
+
+
+def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
+                  intrinsics: dict[str, tuple[np.ndarray, np.ndarray]], size: dict[str, tuple[int, int]],
+                  *, reference: str | None = None) -> ExtrinsicsResult:
+    """Every camera's pose in the reference camera's frame (module docstring).
+
+    ``detections`` camera → view name → detection (views named alike across cameras are the same
+    flash); ``intrinsics`` camera → (K (3, 3), dist); ``size`` camera → (w, h) px. Raises
+    :class:`PairLinkError` naming the cameras no shared view links to the reference.
+    """
+    cams = [c for c in intrinsics if c in detections]
+    ref = reference or cams[0]
+    good = {c: {v: d for v, d in detections[c].items() if d.n >= MIN_CORNERS} for c in cams}
+    # 1. per-camera board poses
+    poses = {c: {} for c in cams}
+    for c in cams:
+        K, dist = intrinsics[c]
+        for v, d in good[c].items():
+            p = _pose(d, K, dist)
+            if p is not None:
+                poses[c][v] = p
+    # 2. pairwise links, spanning tree from the reference
+    weights = {}
+    for i, a in enumerate(cams):
+        for b in cams[i + 1:]:
+            common = sorted(set(poses[a]) & set(poses[b]))
+            n = sum(len(np.intersect1d(good[a][v].ids, good[b][v].ids)) for v in common)
+            if len(common) >= MIN_COMMON_VIEWS:
+                weights[a, b] = weights[b, a] = (n, common)
+    placed = {ref: (np.eye(3), np.zeros(3))}
+    links = []
+    while len(placed) < len(cams):
+        cand = [(w[0], a, b) for (a, b), w in weights.items() if a in placed and b not in placed]
+        if not cand:
+            missing = [c for c in cams if c not in placed]
+            raise PairLinkError(
+                f"camera(s) {', '.join(missing)} share no board view (≥ {MIN_COMMON_VIEWS} flashes seen by both) with "
+                f"camera(s) {', '.join(sorted(placed))}: their place in the rig is unknown. Film the rig-wide board "
+                "sweep (the board held at the face, seen by every pair: recording calibration-board-rig) and "
+                "calibrate again")
+        for _, a, b in sorted(cand, reverse=True):
+            common = weights[a, b][1]
+            st = _stereo([good[a][v] for v in common], [good[b][v] for v in common], intrinsics[a], intrinsics[b],
+                         size[a])
+            if st is None:
+                weights.pop((a, b)), weights.pop((b, a))
+                break
+            rms, R_ab, T_ab, n_views = st
+            Ra, ta = placed[a]
+            placed[b] = (R_ab @ Ra, R_ab @ ta + T_ab)
+            links.append((a, b, n_views, rms))
+            break
+    # 3. bundle adjustment
+    views = sorted({v for c in cams for v in poses[c]})
+    v_index = {v: i for i, v in enumerate(views)}
+    free = [c for c in cams if c != ref]
+    c_index = {c: i for i, c in enumerate(free)}
+    x0 = np.zeros(6 * len(free) + 6 * len(views))
+    for c in free:
+        R, t = placed[c]
+        x0[6 * c_index[c]:6 * c_index[c] + 6] = np.concatenate([Rotation.from_matrix(R).as_rotvec(), t])
+    off = 6 * len(free)
+    for v in views:
+        # board → rig from the camera that saw most of it
+        c = max((c for c in cams if v in poses[c]), key=lambda c: good[c][v].n)
+        Rbc, tbc = poses[c][v]
+        Rc, tc = placed[c]
+        Rbr = Rc.T @ Rbc
+        tbr = Rc.T @ (tbc - tc)
+        x0[off + 6 * v_index[v]:off + 6 * v_index[v] + 6] = np.concatenate([Rotation.from_matrix(Rbr).as_rotvec(), tbr])
+    obs = []   # (camera, view index, object points, image points)
+    for c in cams:
+        for v in poses[c]:
+            d = good[c][v]
+            obs.append((c, v_index[v], d.object_points, d.image_points, v))
+    n_res = sum(2 * len(o[2]) for o in obs)
+    sparsity = lil_matrix((n_res, x0.size), dtype=np.int8)
+    row = 0
+    for c, vi, obj, _, _ in obs:
+        r = slice(row, row + 2 * len(obj))
+        if c in c_index:
+            sparsity[r, 6 * c_index[c]:6 * c_index[c] + 6] = 1
+        sparsity[r, off + 6 * vi:off + 6 * vi + 6] = 1
+        row += 2 * len(obj)
+
+    # every observed corner as flat arrays: the residual is one vectorised projection
+    obj_all = np.concatenate([o[2] for o in obs])
+    img_all = np.concatenate([o[3] for o in obs])
+    vi_all = np.concatenate([np.full(len(o[2]), o[1]) for o in obs])
+    cam_all = np.concatenate([np.full(len(o[2]), cams.index(o[0])) for o in obs])
+    Ks = np.stack([intrinsics[c][0] for c in cams])[cam_all]
+    ds = np.zeros((len(cams), 5))
+    for i, c in enumerate(cams):
+        d = np.asarray(intrinsics[c][1], dtype=np.float64).ravel()[:5]
+        ds[i, :d.size] = d
+    ds = ds[cam_all]
+    slot = np.array([6 * c_index[c] if c in c_index else -1 for c in cams])[cam_all]
+
+    def residuals(x):
+        pv = x[off:].reshape(-1, 6)[vi_all]
+        X = Rotation.from_rotvec(pv[:, :3]).apply(obj_all) + pv[:, 3:]
+        pc = np.zeros((len(X), 6))
+        m = slot >= 0
+        pc[m] = x[:off].reshape(-1, 6)[slot[m] // 6]
+        X = Rotation.from_rotvec(pc[:, :3]).apply(X) + pc[:, 3:]
+        return (project_many(X, Ks, ds) - img_all).ravel()
+
+    sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", loss="huber",
+                        f_scale=HUBER_PX, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+    res = residuals(sol.x)
+    dof = max(res.size - x0.size, 1)
+    s2 = float(np.sum(res ** 2) / dof)
+    J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    cov = np.linalg.pinv(J.T @ J) * s2
+    R_out, t_out, sigma, rms, used = {}, {}, {}, {}, {}
+    for c in cams:
+        if c in c_index:
+            p = sol.x[6 * c_index[c]:6 * c_index[c] + 6]
+            R_out[c], t_out[c] = Rotation.from_rotvec(p[:3]).as_matrix(), p[3:].copy()
+            sd = np.sqrt(np.clip(np.diag(cov)[6 * c_index[c]:6 * c_index[c] + 6], 0, None))
+            sigma[c] = dict(zip(("rx", "ry", "rz", "tx", "ty", "tz"), map(float, sd)))
+        else:
+            R_out[c], t_out[c] = np.eye(3), np.zeros(3)
+            sigma[c] = dict.fromkeys(("rx", "ry", "rz", "tx", "ty", "tz"), 0.0)
+    row = 0
+    sq = {c: [0.0, 0] for c in cams}
+    for c, vi, obj, _, v in obs:
+        e = res[row:row + 2 * len(obj)]
+        sq[c][0] += float(np.sum(e ** 2))
+        sq[c][1] += len(obj)
+        used.setdefault(c, []).append(v)
+        row += 2 * len(obj)
+    rms = {c: float(np.sqrt(s / max(n, 1))) for c, (s, n) in sq.items()}
+    board_poses = {}
+    for v, i in v_index.items():
+        p = sol.x[off + 6 * i:off + 6 * i + 6]
+        board_poses[v] = (Rotation.from_rotvec(p[:3]).as_matrix(), p[3:].copy())
+    total = float(np.sqrt(np.sum(res ** 2) / (res.size / 2)))
+    return ExtrinsicsResult(ref, R_out, t_out, sigma, rms, used, links, board_poses, total)

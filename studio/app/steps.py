@@ -144,5 +144,8 @@ register(StepSpec("footage", "Footage", "take", derive=_footage))
 register(StepSpec("calibrate radiometric", "Radiometric calibration", "camera", "radiometric-calibration",
                   command="studio calibrate radiometric SESSION",
                   state=lambda a: ("done", f"{a.params.get('method', '')}, α = {a.params.get('alpha', 0):.3g}")))
+register(StepSpec("calibrate geometric", "Geometric calibration", "camera", "geometric-calibration",
+                  command="studio sync SESSION; studio calibrate geometric SESSION",
+                  state=lambda a: ("done", f"{a.params.get('model', '')}, {a.params.get('rms_px') or 0:.3f} px")))
 register(StepSpec("review radiometric", "Calibration review", "camera", "radiometric-calibration",
                   command="the calibration review panel, or studio calibrate review", state=_review))

@@ -36,7 +36,7 @@ from studio.calibration.errors import CalibrationInputError
 from studio.calibration.geometric.detect import MIN_CORNERS, BoardDetection
 
 __all__ = ["ExtrinsicsResult", "PairLinkError", "calibrate_rig", "project", "rig_frame_text",
-           "project_many", "MIN_COMMON_VIEWS"]
+           "project_many", "PairCheck", "pair_check", "MIN_COMMON_VIEWS"]
 
 #: common views two cameras need for their relative pose to count as a link
 MIN_COMMON_VIEWS = 3
@@ -61,7 +61,8 @@ class ExtrinsicsResult:
     ``rx, ry, rz`` (rad, rotation vector) and ``tx, ty, tz`` (mm); ``rms`` camera → reprojection RMS
     px after the adjustment; ``views`` camera → views used; ``links`` the spanning tree's edges
     (camera a, camera b, common views, stereoCalibrate RMS px); ``board_poses`` view → (R, t)
-    board → rig; ``reference`` the camera defining the rig frame.
+    board → rig; ``reference`` the camera defining the rig frame; ``unlinked`` camera → why it has
+    no pose (no shared views).
     """
 
     reference: str
@@ -73,6 +74,7 @@ class ExtrinsicsResult:
     links: list[tuple[str, str, int, float]]
     board_poses: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     rms_total: float = float("nan")
+    unlinked: dict[str, str] = field(default_factory=dict)
 
     @property
     def rig_frame(self) -> str:
@@ -136,12 +138,13 @@ def _stereo(dets_a, dets_b, intr_a, intr_b, size):
 
 def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
                   intrinsics: dict[str, tuple[np.ndarray, np.ndarray]], size: dict[str, tuple[int, int]],
-                  *, reference: str | None = None) -> ExtrinsicsResult:
+                  *, reference: str | None = None, allow_partial: bool = False) -> ExtrinsicsResult:
     """Every camera's pose in the reference camera's frame (module docstring).
 
     ``detections`` camera → view name → detection (views named alike across cameras are the same
     flash); ``intrinsics`` camera → (K (3, 3), dist); ``size`` camera → (w, h) px. Raises
-    :class:`PairLinkError` naming the cameras no shared view links to the reference.
+    :class:`PairLinkError` naming the cameras no shared view links to the reference — with
+    ``allow_partial`` those are left out (``unlinked`` says why) as long as two cameras are linked.
     """
     cams = [c for c in intrinsics if c in detections]
     ref = reference or cams[0]
@@ -164,15 +167,19 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
                 weights[a, b] = weights[b, a] = (n, common)
     placed = {ref: (np.eye(3), np.zeros(3))}
     links = []
+    unlinked: dict[str, str] = {}
     while len(placed) < len(cams):
         cand = [(w[0], a, b) for (a, b), w in weights.items() if a in placed and b not in placed]
         if not cand:
             missing = [c for c in cams if c not in placed]
-            raise PairLinkError(
-                f"camera(s) {', '.join(missing)} share no board view (≥ {MIN_COMMON_VIEWS} flashes seen by both) with "
-                f"camera(s) {', '.join(sorted(placed))}: their place in the rig is unknown. Film the rig-wide board "
-                "sweep (the board held at the face, seen by every pair: recording calibration-board-rig) and "
-                "calibrate again")
+            msg = (f"shares no board view (≥ {MIN_COMMON_VIEWS} flashes seen by both) with camera(s) "
+                   f"{', '.join(sorted(placed))}: its place in the rig is unknown. Film the rig-wide board sweep "
+                   "(the board held at the face, seen by every pair: recording calibration-board-rig) and calibrate "
+                   "again")
+            if not allow_partial or len(placed) < 2:
+                raise PairLinkError(f"camera(s) {', '.join(missing)} " + msg.replace("shares", "share").replace("its", "their"))
+            unlinked = {c: f"camera {c} " + msg for c in missing}
+            break
         for _, a, b in sorted(cand, reverse=True):
             common = weights[a, b][1]
             st = _stereo([good[a][v] for v in common], [good[b][v] for v in common], intrinsics[a], intrinsics[b],
@@ -185,6 +192,7 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
             placed[b] = (R_ab @ Ra, R_ab @ ta + T_ab)
             links.append((a, b, n_views, rms))
             break
+    cams = [c for c in cams if c in placed]
     # 3. bundle adjustment
     views = sorted({v for c in cams for v in poses[c]})
     v_index = {v: i for i, v in enumerate(views)}
@@ -271,4 +279,55 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
         p = sol.x[off + 6 * i:off + 6 * i + 6]
         board_poses[v] = (Rotation.from_rotvec(p[:3]).as_matrix(), p[3:].copy())
     total = float(np.sqrt(np.sum(res ** 2) / (res.size / 2)))
-    return ExtrinsicsResult(ref, R_out, t_out, sigma, rms, used, links, board_poses, total)
+    return ExtrinsicsResult(ref, R_out, t_out, sigma, rms, used, links, board_poses, total, unlinked)
+
+
+@dataclass
+class PairCheck:
+    """A stereo pair's geometry and how well it triangulates the board.
+
+    ``baseline_mm`` distance of the optical centres; ``rotation_deg`` angle of the relative
+    rotation; ``triangulation_rms_mm`` RMS distance of the board corners both cameras saw,
+    triangulated (linear DLT on undistorted points, ``cv2.triangulatePoints``) and then rigidly
+    fitted (Kabsch) to the board's geometry — scale is not fitted, so a wrong baseline shows;
+    ``views`` the common views used.
+    """
+
+    left: str
+    right: str
+    baseline_mm: float
+    rotation_deg: float
+    triangulation_rms_mm: float
+    views: int
+
+
+def _kabsch_rms(A: np.ndarray, B: np.ndarray) -> float:
+    """RMS (units of A, B) after the best rotation + translation of A onto B (no scale)."""
+    a, b = A - A.mean(axis=0), B - B.mean(axis=0)
+    U, _, Vt = np.linalg.svd(a.T @ b)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    return float(np.sqrt(np.mean(np.sum((a @ R - b) ** 2, axis=1))))
+
+
+def pair_check(left: str, right: str, ex: ExtrinsicsResult, detections: dict[str, dict[str, BoardDetection]],
+               intrinsics: dict[str, tuple[np.ndarray, np.ndarray]]) -> PairCheck:
+    """:class:`PairCheck` of two calibrated cameras over the views both saw (≥ 6 common corners)."""
+    Rl, tl, Rr, tr_ = ex.R[left], ex.t[left], ex.R[right], ex.t[right]
+    R_rel = Rr @ Rl.T
+    baseline = float(np.linalg.norm(ex.centre(left) - ex.centre(right)))
+    angle = float(np.degrees(np.linalg.norm(Rotation.from_matrix(R_rel).as_rotvec())))
+    sq, n, views = 0.0, 0, 0
+    for v in sorted(set(detections.get(left, {})) & set(detections.get(right, {}))):
+        _, obj, a, b = _common(detections[left][v], detections[right][v])
+        if len(obj) < 6:
+            continue
+        na = cv2.undistortPoints(a.reshape(-1, 1, 2), *intrinsics[left]).reshape(-1, 2)
+        nb = cv2.undistortPoints(b.reshape(-1, 1, 2), *intrinsics[right]).reshape(-1, 2)
+        X = cv2.triangulatePoints(np.hstack([Rl, tl[:, None]]), np.hstack([Rr, tr_[:, None]]), na.T, nb.T)
+        X = (X[:3] / X[3]).T
+        e = _kabsch_rms(X, obj)
+        sq += e * e * len(obj)
+        n += len(obj)
+        views += 1
+    return PairCheck(left, right, baseline, angle, float(np.sqrt(sq / n)) if n else float("nan"), views)

@@ -22,7 +22,8 @@ Per image, :func:`detect_corners`:
    frame there holds up to half of the neighbouring flashes' light (``FlashFrame.purity``), a
    double exposure of a moving board (measured: corners in rows of purity < 0.6 err 0.4 px median
    and up to 4 px, against 0.11 px in pure rows);
-4. checks the board is the declared one: marker ids outside the board's, or corners that no
+4. checks the board is the declared one: marker ids outside the board's, many markers but no
+   corner between them (the same markers laid out otherwise), or corners that no
    single homography of the declared layout maps (RMS > :data:`LAYOUT_RMS_SQUARES` of a square), mean another
    board — :class:`BoardMismatch` names the camera and recording.
 
@@ -49,6 +50,9 @@ MIN_CORNERS = 8
 #: spacing (RMS) is taken for another board: lens distortion leaves ≲ 2 % of a square of
 #: non-homography on the virtual rig's board, a wrong layout puts corners whole squares off
 LAYOUT_RMS_SQUARES = 0.2
+#: this many markers of the declared dictionary with not one chessboard corner interpolated between
+#: them means another layout (on the declared board, two neighbouring markers give a corner)
+MISMATCH_MARKERS = 6
 #: a corner is kept when every row within a quarter square of it holds at least this share of its
 #: own flash's light (the rest is the neighbouring flashes': a moving board seen twice)
 MIN_PURITY = 0.99
@@ -190,6 +194,11 @@ def detect_corners(image: np.ndarray, board: cv2.aruco.CharucoBoard, *, view: st
                                 f"not on the declared board ({board_spec_text(board)}, ids 0–{known - 1}): "
                                 "the board filmed is another; correct the board description in the session "
                                 "(calibration.boards[].board) or re-film with the declared board")
+    if (ch_ids is None or np.asarray(ch_ids).size == 0) and n_markers >= MISMATCH_MARKERS:
+        raise BoardMismatch(f"{where or 'the image'}{' ' + view if view else ''}: {n_markers} markers of the declared "
+                            f"dictionary are seen but not where the declared board ({board_spec_text(board)}) has "
+                            "them, so no chessboard corner: the board filmed has another size or layout; correct "
+                            "the board description in the session or re-film with the declared board")
     if ch_ids is None or np.asarray(ch_ids).size == 0:
         empty.note = "no board" if n_markers == 0 else f"{n_markers} markers but no chessboard corner"
         return empty

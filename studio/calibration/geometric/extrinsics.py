@@ -12,9 +12,13 @@ one instant, so every camera that sees the board in it sees the same board pose.
    the corners' reprojection error (px, through each camera's fixed K and distortion) minimised
    with ``scipy.optimize.least_squares`` (trust-region reflective, the Jacobian's sparsity given,
    Huber loss at 1 px so a stray corner cannot pull the rig; Triggs et al. 2000, "Bundle
-   adjustment — a modern synthesis", §3–4). Intrinsics stay those each camera's own views chose
-   (:mod:`.intrinsics`): the joint solve cannot trade a focal length against a distance.
-   1σ of each pose parameter from the Gauss–Newton covariance ``s²·(JᵀJ)⁻¹`` at the solution
+   adjustment — a modern synthesis", §3–4). Each camera's intrinsics (fx, fy, cx, cy and the terms
+   of the distortion model its own held-out views chose, :mod:`.intrinsics`) are refined in the
+   same solve: a stereo pair sees each board pose twice and the rig-wide sweep eight times, which
+   constrains focal length against distance better than one camera's views alone, and the pose
+   uncertainties then include the intrinsics' (with intrinsics held fixed they come out ≈ 10×
+   smaller than the errors measured on the virtual rig).
+   1σ of each parameter from the Gauss–Newton covariance ``s²·(JᵀJ)⁻¹`` at the solution
    (``s²`` the residual variance per degree of freedom).
 
 **Rig frame** (stored in every camera's provenance): the reference camera's (the rig's first
@@ -40,6 +44,7 @@ __all__ = ["ExtrinsicsResult", "PairLinkError", "calibrate_rig", "project", "rig
 
 #: common views two cameras need for their relative pose to count as a link
 MIN_COMMON_VIEWS = 3
+_TERM = {"k1": 0, "k2": 1, "p1": 2, "p2": 3, "k3": 4}
 #: Huber loss scale (px): residuals beyond it count linearly
 HUBER_PX = 1.0
 
@@ -62,7 +67,8 @@ class ExtrinsicsResult:
     px after the adjustment; ``views`` camera → views used; ``links`` the spanning tree's edges
     (camera a, camera b, common views, stereoCalibrate RMS px); ``board_poses`` view → (R, t)
     board → rig; ``reference`` the camera defining the rig frame; ``unlinked`` camera → why it has
-    no pose (no shared views).
+    no pose (no shared views); ``K``/``dist`` (5,) camera → the intrinsics after the adjustment
+    (refined when ``refined_intrinsics``; ``sigma`` then holds fx, fy, cx, cy and the terms too).
     """
 
     reference: str
@@ -75,6 +81,9 @@ class ExtrinsicsResult:
     board_poses: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     rms_total: float = float("nan")
     unlinked: dict[str, str] = field(default_factory=dict)
+    K: dict[str, np.ndarray] = field(default_factory=dict)
+    dist: dict[str, np.ndarray] = field(default_factory=dict)
+    refined_intrinsics: bool = False
 
     @property
     def rig_frame(self) -> str:
@@ -138,13 +147,17 @@ def _stereo(dets_a, dets_b, intr_a, intr_b, size):
 
 def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
                   intrinsics: dict[str, tuple[np.ndarray, np.ndarray]], size: dict[str, tuple[int, int]],
-                  *, reference: str | None = None, allow_partial: bool = False) -> ExtrinsicsResult:
+                  *, reference: str | None = None, allow_partial: bool = False,
+                  free_terms: dict[str, tuple[str, ...]] | None = None) -> ExtrinsicsResult:
     """Every camera's pose in the reference camera's frame (module docstring).
 
     ``detections`` camera → view name → detection (views named alike across cameras are the same
     flash); ``intrinsics`` camera → (K (3, 3), dist); ``size`` camera → (w, h) px. Raises
     :class:`PairLinkError` naming the cameras no shared view links to the reference — with
     ``allow_partial`` those are left out (``unlinked`` says why) as long as two cameras are linked.
+    ``free_terms`` camera → its distortion model's terms (e.g. ``("k1",)``): the adjustment then
+    refines every camera's fx, fy, cx, cy and those terms too (the intrinsics given are the start);
+    None keeps the intrinsics fixed.
     """
     cams = [c for c in intrinsics if c in detections]
     ref = reference or cams[0]
@@ -193,16 +206,33 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
             links.append((a, b, n_views, rms))
             break
     cams = [c for c in cams if c in placed]
-    # 3. bundle adjustment
+    # 3. bundle adjustment: parameters per camera [pose (6, not the reference's)] [fx fy cx cy and
+    # its model's distortion terms (when refined)], then per view the board pose (6)
+    terms = {c: tuple(free_terms.get(c, ())) if free_terms is not None else () for c in cams}
+    layout, n = {}, 0
+    for c in cams:
+        pose = n if c != ref else -1
+        n += 6 if c != ref else 0
+        intr = n if free_terms is not None else -1
+        n += (4 + len(terms[c])) if free_terms is not None else 0
+        layout[c] = (pose, intr)
+    off = n
     views = sorted({v for c in cams for v in poses[c]})
     v_index = {v: i for i, v in enumerate(views)}
-    free = [c for c in cams if c != ref]
-    c_index = {c: i for i, c in enumerate(free)}
-    x0 = np.zeros(6 * len(free) + 6 * len(views))
-    for c in free:
-        R, t = placed[c]
-        x0[6 * c_index[c]:6 * c_index[c] + 6] = np.concatenate([Rotation.from_matrix(R).as_rotvec(), t])
-    off = 6 * len(free)
+    x0 = np.zeros(off + 6 * len(views))
+    K0 = {c: np.asarray(intrinsics[c][0], dtype=np.float64) for c in cams}
+    d0 = {}
+    for c in cams:
+        d0[c] = np.zeros(5)
+        dd = np.asarray(intrinsics[c][1], dtype=np.float64).ravel()[:5]
+        d0[c][:dd.size] = dd
+        pose, intr = layout[c]
+        if pose >= 0:
+            R, t = placed[c]
+            x0[pose:pose + 6] = np.concatenate([Rotation.from_matrix(R).as_rotvec(), t])
+        if intr >= 0:
+            x0[intr:intr + 4] = K0[c][0, 0], K0[c][1, 1], K0[c][0, 2], K0[c][1, 2]
+            x0[intr + 4:intr + 4 + len(terms[c])] = [d0[c][_TERM[k]] for k in terms[c]]
     for v in views:
         # board → rig from the camera that saw most of it
         c = max((c for c in cams if v in poses[c]), key=lambda c: good[c][v].n)
@@ -211,7 +241,7 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
         Rbr = Rc.T @ Rbc
         tbr = Rc.T @ (tbc - tc)
         x0[off + 6 * v_index[v]:off + 6 * v_index[v] + 6] = np.concatenate([Rotation.from_matrix(Rbr).as_rotvec(), tbr])
-    obs = []   # (camera, view index, object points, image points)
+    obs = []   # (camera, view index, object points, image points, view)
     for c in cams:
         for v in poses[c]:
             d = good[c][v]
@@ -221,8 +251,11 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
     row = 0
     for c, vi, obj, _, _ in obs:
         r = slice(row, row + 2 * len(obj))
-        if c in c_index:
-            sparsity[r, 6 * c_index[c]:6 * c_index[c] + 6] = 1
+        pose, intr = layout[c]
+        if pose >= 0:
+            sparsity[r, pose:pose + 6] = 1
+        if intr >= 0:
+            sparsity[r, intr:intr + 4 + len(terms[c])] = 1
         sparsity[r, off + 6 * vi:off + 6 * vi + 6] = 1
         row += 2 * len(obj)
 
@@ -231,40 +264,57 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
     img_all = np.concatenate([o[3] for o in obs])
     vi_all = np.concatenate([np.full(len(o[2]), o[1]) for o in obs])
     cam_all = np.concatenate([np.full(len(o[2]), cams.index(o[0])) for o in obs])
-    Ks = np.stack([intrinsics[c][0] for c in cams])[cam_all]
-    ds = np.zeros((len(cams), 5))
-    for i, c in enumerate(cams):
-        d = np.asarray(intrinsics[c][1], dtype=np.float64).ravel()[:5]
-        ds[i, :d.size] = d
-    ds = ds[cam_all]
-    slot = np.array([6 * c_index[c] if c in c_index else -1 for c in cams])[cam_all]
+    pose_slot = np.array([layout[c][0] for c in cams])[cam_all]
+    has_pose = pose_slot >= 0
+
+    def camera_models(x):
+        Ks, ds = np.empty((len(cams), 3, 3)), np.empty((len(cams), 5))
+        for i, c in enumerate(cams):
+            K, d = K0[c].copy(), d0[c].copy()
+            intr = layout[c][1]
+            if intr >= 0:
+                K[0, 0], K[1, 1], K[0, 2], K[1, 2] = x[intr:intr + 4]
+                for j, k in enumerate(terms[c]):
+                    d[_TERM[k]] = x[intr + 4 + j]
+            Ks[i], ds[i] = K, d
+        return Ks, ds
 
     def residuals(x):
         pv = x[off:].reshape(-1, 6)[vi_all]
         X = Rotation.from_rotvec(pv[:, :3]).apply(obj_all) + pv[:, 3:]
         pc = np.zeros((len(X), 6))
-        m = slot >= 0
-        pc[m] = x[:off].reshape(-1, 6)[slot[m] // 6]
+        pc[has_pose] = x[pose_slot[has_pose][:, None] + np.arange(6)]
         X = Rotation.from_rotvec(pc[:, :3]).apply(X) + pc[:, 3:]
-        return (project_many(X, Ks, ds) - img_all).ravel()
+        Ks, ds = camera_models(x)
+        return (project_many(X, Ks[cam_all], ds[cam_all]) - img_all).ravel()
 
     sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", loss="huber",
-                        f_scale=HUBER_PX, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+                        f_scale=HUBER_PX, xtol=1e-9, ftol=1e-9, gtol=1e-9, max_nfev=100)
     res = residuals(sol.x)
     dof = max(res.size - x0.size, 1)
     s2 = float(np.sum(res ** 2) / dof)
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-    cov = np.linalg.pinv(J.T @ J) * s2
-    R_out, t_out, sigma, rms, used = {}, {}, {}, {}, {}
-    for c in cams:
-        if c in c_index:
-            p = sol.x[6 * c_index[c]:6 * c_index[c] + 6]
+    # covariance of the camera parameters only: columns of (JᵀJ)⁻¹ for them (a solve, not an inverse)
+    JTJ = J.T @ J
+    try:
+        cols = np.linalg.solve(JTJ, np.eye(x0.size)[:, :off]) if off else np.zeros((x0.size, 0))
+    except np.linalg.LinAlgError:
+        cols = np.linalg.pinv(JTJ)[:, :off]
+    sd_all = np.sqrt(np.clip(np.diag(cols[:off]) * s2, 0, None)) if off else np.zeros(0)
+    Ks, ds = camera_models(sol.x)
+    R_out, t_out, K_out, d_out, sigma, used = {}, {}, {}, {}, {}, {}
+    for i, c in enumerate(cams):
+        pose, intr = layout[c]
+        if pose >= 0:
+            p = sol.x[pose:pose + 6]
             R_out[c], t_out[c] = Rotation.from_rotvec(p[:3]).as_matrix(), p[3:].copy()
-            sd = np.sqrt(np.clip(np.diag(cov)[6 * c_index[c]:6 * c_index[c] + 6], 0, None))
-            sigma[c] = dict(zip(("rx", "ry", "rz", "tx", "ty", "tz"), map(float, sd)))
+            sigma[c] = dict(zip(("rx", "ry", "rz", "tx", "ty", "tz"), map(float, sd_all[pose:pose + 6])))
         else:
             R_out[c], t_out[c] = np.eye(3), np.zeros(3)
             sigma[c] = dict.fromkeys(("rx", "ry", "rz", "tx", "ty", "tz"), 0.0)
+        K_out[c], d_out[c] = Ks[i], ds[i]
+        if intr >= 0:
+            sigma[c].update(zip(("fx", "fy", "cx", "cy") + terms[c], map(float, sd_all[intr:intr + 4 + len(terms[c])])))
     row = 0
     sq = {c: [0.0, 0] for c in cams}
     for c, vi, obj, _, v in obs:
@@ -279,7 +329,8 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
         p = sol.x[off + 6 * i:off + 6 * i + 6]
         board_poses[v] = (Rotation.from_rotvec(p[:3]).as_matrix(), p[3:].copy())
     total = float(np.sqrt(np.sum(res ** 2) / (res.size / 2)))
-    return ExtrinsicsResult(ref, R_out, t_out, sigma, rms, used, links, board_poses, total, unlinked)
+    return ExtrinsicsResult(ref, R_out, t_out, sigma, rms, used, links, board_poses, total, unlinked,
+                            K_out, d_out, free_terms is not None)
 
 
 @dataclass

@@ -47,14 +47,17 @@ __all__ = ["GeometricOptions", "GeometricRun", "detect_session", "calibrate_sess
 class GeometricOptions:
     """``reference``: the camera defining the rig frame (default: the rig's first camera with
     intrinsics); ``models``: the distortion models tried (fewest terms first); ``folds``: held-out
-    blocks of views for the model choice."""
+    blocks of views for the model choice; ``joint_intrinsics``: the rig's bundle adjustment refines
+    every camera's intrinsics too (else they stay the per-camera fit's)."""
 
     reference: str | None = None
     models: tuple[str, ...] = tuple(MODELS)
     folds: int = 4
+    joint_intrinsics: bool = True
 
     def to_dict(self) -> dict[str, Any]:
-        return {"reference": self.reference, "models": list(self.models), "folds": self.folds}
+        return {"reference": self.reference, "models": list(self.models), "folds": self.folds,
+                "joint_intrinsics": self.joint_intrinsics}
 
 
 @dataclass
@@ -91,8 +94,8 @@ class GeometricRun:
             r = self.intrinsics[cam]
             rows.append({"camera": cam, "status": "calibrated", "views_used": len(g.views_used),
                          "views_rejected": len(g.views_rejected), "model": g.provenance.get("distortion_model"),
-                         "rms_px": round(g.rms_px, 4), "heldout_px": round(r.heldout_px, 4),
-                         "rig_rms_px": round(float(g.residuals.get("rig_rms_px", np.nan)), 4),
+                         "rms_px": round(r.rms, 4), "heldout_px": round(r.heldout_px, 4),
+                         "rig_rms_px": round(g.rms_px, 4),
                          "fx": round(float(g.K[0, 0]), 3), "fx_sigma": round(g.sigma.get("fx", np.nan), 3),
                          "K": g.K.tolist(), "dist": g.dist.tolist(), "R": g.R.tolist(), "t": g.t.tolist(),
                          "rejected": dict(g.views_rejected)})
@@ -177,8 +180,8 @@ def _geometry(cam: str, r: IntrinsicsResult, ex: ExtrinsicsResult, views: Sessio
               pairs: list[PairCheck], options: GeometricOptions) -> CameraGeometry:
     sigma = dict(r.sigma)
     sigma.update(ex.sigma.get(cam, {}))
-    residuals = {"rms_px": r.rms, "heldout_px": r.heldout_px, "rig_rms_px": ex.rms.get(cam, np.nan),
-                 **{f"heldout_{m}_px": v for m, v in r.heldout.items()}}
+    residuals = {"rms_px": ex.rms.get(cam, np.nan), "single_camera_rms_px": r.rms, "heldout_px": r.heldout_px,
+                 "rig_rms_px": ex.rms.get(cam, np.nan), **{f"heldout_{m}_px": v for m, v in r.heldout.items()}}
     for p in pairs:
         if cam in (p.left, p.right):
             residuals.update(pair_baseline_mm=p.baseline_mm, pair_rotation_deg=p.rotation_deg,
@@ -191,9 +194,12 @@ def _geometry(cam: str, r: IntrinsicsResult, ex: ExtrinsicsResult, views: Sessio
             "per_view_rms_px": {k: round(v, 4) for k, v in r.per_view.items()},
             "links": [list(link) for link in ex.links], "options": options.to_dict(),
             "method": "ChArUco detectBoard; calibrateCameraExtended with the model chosen on held-out views; "
-                      "stereoCalibrate links + bundle adjustment (scipy least_squares, Huber 1 px)",
+                      "stereoCalibrate links + bundle adjustment of poses"
+                      + (" and intrinsics" if ex.refined_intrinsics else "") + " (scipy least_squares, Huber 1 px)",
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    return CameraGeometry(cam, r.K, r.model_dist, ex.R[cam], ex.t[cam], r.size, rms_px=r.rms, sigma=sigma,
+    n_dist = 5 if "k3" in MODELS[r.model][0] else 4
+    return CameraGeometry(cam, ex.K[cam], ex.dist[cam][:n_dist], ex.R[cam], ex.t[cam], r.size,
+                          rms_px=ex.rms.get(cam, np.nan), sigma=sigma,
                           views_used=r.views_used, views_rejected=dict(r.rejected), residuals=residuals,
                           provenance=prov)
 
@@ -236,13 +242,15 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
         ref = options.reference if options.reference in intr else linked[0]
         try:
             ex = calibrate_rig({c: views.detections[c] for c in linked}, {c: (intr[c].K, intr[c].dist) for c in linked},
-                               {c: views.sizes[c] for c in linked}, reference=ref, allow_partial=True)
+                               {c: views.sizes[c] for c in linked}, reference=ref, allow_partial=True,
+                               free_terms={c: MODELS[intr[c].model][0] for c in linked} if options.joint_intrinsics
+                               else None)
         except PairLinkError as exc:
             for c in linked:
                 errors.setdefault(c, str(exc))
         else:
             errors.update({c: m for c, m in ex.unlinked.items()})
-            intrinsics = {c: (intr[c].K, intr[c].dist) for c in ex.R}
+            intrinsics = {c: (ex.K[c], ex.dist[c]) for c in ex.R}
             for left, right in session.manifest.rig.pairs().values():
                 if left.id in ex.R and right.id in ex.R:
                     pairs.append(pair_check(left.id, right.id, ex, views.detections, intrinsics))

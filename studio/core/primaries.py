@@ -23,6 +23,7 @@ file (tuned on real skin spectra in camera space) unless given.
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +32,7 @@ import numpy as np
 from studio.core.skin import PARAM_NAMES, SkinModel, default_model, lookup_surface_params
 from studio.core.spectra import N_BANDS, check_spectral
 
-__all__ = ["SixPrimaryModel", "CHANNELS", "MODEL_FORMAT"]
+__all__ = ["SixPrimaryModel", "CHANNELS", "MODEL_FORMAT", "NEGATIVE_TOLERANCE"]
 
 CHANNELS = ("R", "G", "B", "Rf", "Gf", "Bf")
 MODEL_FORMAT = "studio.camera-pair-model/1"
@@ -45,6 +46,32 @@ class LutAxes:
     v: np.ndarray  # (Nh,) hemoglobin coordinate
     melanin: np.ndarray  # (Nm,) = melanin_max · u³
     hemoglobin: np.ndarray  # (Nh,) = hemoglobin_max · v³
+
+
+#: Negative values down to this fraction of a curve's peak are numerical round-off (colour-science's
+#: spectral alignment leaves −2e-19 where a measured curve is 0) and are clipped to 0 with a warning;
+#: anything more negative is a wrong curve and is refused.
+NEGATIVE_TOLERANCE = 1e-6
+
+
+def _non_negative(curve: np.ndarray, label: str) -> np.ndarray:
+    """``curve`` with round-off below zero clipped (and a warning); ValueError for NaN/inf or real
+    negatives (below −NEGATIVE_TOLERANCE × the curve's peak)."""
+    if not np.all(np.isfinite(curve)):
+        raise ValueError(f"{label} must be finite: it has NaN/inf at "
+                         f"{np.count_nonzero(~np.isfinite(curve))} value(s); check the measured curve")
+    low = float(curve.min())
+    if low >= 0.0:
+        return curve
+    peak = float(np.abs(curve).max())
+    if low < -NEGATIVE_TOLERANCE * peak:
+        raise ValueError(f"{label} must be non-negative: its minimum is {low:.3g} "
+                         f"({-low / peak:.2g} of its peak {peak:.3g}); a response or light is never "
+                         "negative — check the curve (units, baseline subtraction)")
+    warnings.warn(f"{label}: {np.count_nonzero(curve < 0)} value(s) below zero down to {low:.2g} "
+                  f"(round-off, within {NEGATIVE_TOLERANCE:g} of the peak) clipped to 0",
+                  RuntimeWarning, stacklevel=3)
+    return np.clip(curve, 0.0, None)
 
 
 class SixPrimaryModel:
@@ -68,16 +95,17 @@ class SixPrimaryModel:
                  *, lut_size: tuple[int, int] = (192, 96), melanin_max: float = 0.5,
                  hemoglobin_max: float = 0.32, skin_params: dict[str, float] | None = None,
                  name: str = ""):
-        self.clear_response = check_spectral(clear_response, "clear_response", axis=0)
-        self.filtered_response = check_spectral(filtered_response, "filtered_response", axis=0)
-        self.illuminant = check_spectral(illuminant, "illuminant")
-        for label, r in (("clear_response", self.clear_response), ("filtered_response", self.filtered_response)):
+        clear = check_spectral(clear_response, "clear_response", axis=0)
+        filtered = check_spectral(filtered_response, "filtered_response", axis=0)
+        light = check_spectral(illuminant, "illuminant")
+        for label, r in (("clear_response", clear), ("filtered_response", filtered)):
             if r.shape != (N_BANDS, 3):
                 raise ValueError(f"{label} must be (33, 3) (bands × RGB), got {r.shape}")
-            if np.any(r < 0) or not np.all(np.isfinite(r)):
-                raise ValueError(f"{label} must be finite and non-negative")
-        if self.illuminant.shape != (N_BANDS,) or np.any(self.illuminant < 0):
-            raise ValueError("illuminant must be (33,) and non-negative")
+        if light.shape != (N_BANDS,):
+            raise ValueError(f"illuminant must be (33,), got {light.shape}")
+        self.clear_response = _non_negative(clear, "clear_response")
+        self.filtered_response = _non_negative(filtered, "filtered_response")
+        self.illuminant = _non_negative(light, "illuminant")
         self.skin = skin or default_model()
         self.skin_params = {**lookup_surface_params(), **{k: float(v) for k, v in (skin_params or {}).items()}}
         bad = set(self.skin_params) - (set(PARAM_NAMES) - {"melanin", "hemoglobin"})

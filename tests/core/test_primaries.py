@@ -87,3 +87,24 @@ def test_model_checks_shapes_and_light():
         SixPrimaryModel(cam, -cam, np.ones(33))
     with pytest.raises(ValueError, match="no light"):
         SixPrimaryModel(cam, cam * 0, np.ones(33))
+
+
+def test_round_off_below_zero_is_clipped_with_a_warning_real_negatives_and_nan_are_refused():
+    """colour-science's spectral alignment leaves −2e-19 where a measured curve is 0 (issue 12)."""
+    cam = library.camera_response()
+    rounded = cam.copy()
+    rounded[-1, 2] = -2e-19
+    light = np.ones(33)
+    light[0] = -1e-18
+    with pytest.warns(RuntimeWarning, match=r"clear_response: 1 value\(s\) below zero"):
+        with pytest.warns(RuntimeWarning, match="illuminant"):
+            model = SixPrimaryModel(rounded, cam, light)
+    assert model.clear_response.min() == 0.0 and model.illuminant.min() == 0.0
+    np.testing.assert_array_equal(model.clear_response[:-1], cam[:-1])
+    bad = cam.copy()
+    bad[5, 1] = -1e-3 * cam.max()
+    with pytest.raises(ValueError, match="filtered_response must be non-negative: its minimum"):
+        SixPrimaryModel(cam, bad, np.ones(33))
+    bad[5, 1] = np.nan
+    with pytest.raises(ValueError, match="filtered_response must be finite"):
+        SixPrimaryModel(cam, bad, np.ones(33))

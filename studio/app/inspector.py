@@ -25,7 +25,7 @@ from studio.core.chromophores import DEFAULT_NOISE
 from studio.engine import chromophore_steps as steps
 from studio.engine.progress import Progress
 
-__all__ = ["Mode", "MODES", "mode", "saturation_limit", "invert_mode"]
+__all__ = ["Mode", "MODES", "mode", "saturation_limit", "invert_mode", "roi_estimate", "roi_time_curve"]
 
 
 @dataclass(frozen=True)
@@ -82,3 +82,86 @@ def invert_mode(ctx: Progress, frame: np.ndarray, model, key: str, reference: np
     result.mode = key
     result.summary["mode"] = key
     return result
+
+
+# -- consistent ROI figures ---------------------------------------------------------------------
+def _roi_texels(pixels: np.ndarray, rows: slice, cols: slice) -> np.ndarray:
+    if pixels.ndim != 3 or pixels.shape[-1] != 6:
+        raise ValueError(f"ROI estimates need a texture pair (H, W, 6), got shape {pixels.shape}")
+    return pixels[rows, cols]
+
+
+def roi_estimate(frame: np.ndarray, model, key: str, rows: slice, cols: slice,
+                 reference: np.ndarray | None = None, noise: float = DEFAULT_NOISE,
+                 saturation: float | None = None) -> dict:
+    """The inspector's ROI figures by the joint estimator (:func:`studio.core.roi_estimate.solve_roi`):
+    one melanin and hemoglobin for the ROI, per-texel shading and specular — what an ROI mean of
+    per-texel solutions only approximates (it keeps their noise-induced bias; issue 12).
+
+    Per mode ``key``: ``six``/``three`` solve the frame's ROI; ``temporal`` and ``delta`` take the
+    melanin from the reference frame's ROI (six primaries) and hold it for both frames, and also
+    report the reference's hemoglobin, Δ hemoglobin and the relative change. Values are
+    (value, 1σ) in volume fractions (the change as a fraction, its σ with the model-mismatch floor).
+    ``ValueError`` when the ROI has no usable texel or a mode's reference is missing.
+    """
+    from studio.core.roi_estimate import roi_pixels, solve_roi
+
+    m = mode(key)
+    now = roi_pixels(_roi_texels(frame, rows, cols), saturation)
+    out: dict = {"mode": key, "texels": now.texels, "excluded": now.excluded}
+    if not m.needs_reference:
+        est = solve_roi(now, model, mode="three" if key == "three" else "six", noise=noise)
+        out.update(hemoglobin=(float(est.hemoglobin[0]), float(est.hemoglobin_sigma[0])),
+                   melanin=(est.melanin, est.melanin_sigma), specular=float(est.specular[0]),
+                   birge=est.birge)
+        return out
+    if reference is None:
+        raise ValueError(f"{key} mode needs a reference frame (its texture pair)")
+    ref = roi_pixels(_roi_texels(reference, rows, cols), saturation)
+    neutral = solve_roi(ref, model, noise=noise)
+    est = solve_roi([ref, now], model, melanin=neutral.melanin, melanin_sigma=neutral.melanin_sigma,
+                    noise=noise)
+    k, k_sigma = est.change(1, 0)
+    var_delta = est.covariance[0, 0] + est.covariance[1, 1] - 2 * est.covariance[0, 1]
+    out.update(hemoglobin=(float(est.hemoglobin[1]), float(est.hemoglobin_sigma[1])),
+               reference_hemoglobin=(float(est.hemoglobin[0]), float(est.hemoglobin_sigma[0])),
+               melanin=(est.melanin, est.melanin_sigma), specular=float(est.specular[1]),
+               delta_hemoglobin=(float(est.hemoglobin[1] - est.hemoglobin[0]), float(np.sqrt(max(var_delta, 0.0)))),
+               relative_change=(k, k_sigma), mismatch_floor=est.mismatch_floor, birge=est.birge,
+               reference_texels=ref.texels)
+    return out
+
+
+def roi_time_curve(frames, model, rows: slice, cols: slice, neutral=(0,), noise: float = DEFAULT_NOISE,
+                   saturation: float | None = None) -> dict:
+    """An ROI's hemoglobin over time: melanin from *all* the neutral frames (one melanin shared
+    by their texels, one hemoglobin per frame, solved jointly), then every frame's hemoglobin with
+    that melanin held, and its relative change against the neutral frames' mean.
+
+    frames : sequence of texture pairs (H, W, 6) of one UV layout (e.g. a take's frames).
+    neutral : indices of the neutral-take frames in ``frames``.
+    Returns arrays (F,): hemoglobin, hemoglobin_sigma, relative_change, relative_change_sigma
+    (with the model-mismatch floor), texels; and melanin, melanin_sigma.
+    """
+    from studio.core.roi_estimate import roi_pixels, solve_roi
+
+    data = [roi_pixels(_roi_texels(np.asarray(f), rows, cols), saturation) for f in frames]
+    neutral = list(neutral)
+    if not neutral or min(neutral) < 0 or max(neutral) >= len(data):
+        raise ValueError(f"neutral frames {neutral} are not among the {len(data)} frames")
+    base = solve_roi([data[i] for i in neutral], model, noise=noise)
+    est = solve_roi(data, model, melanin=base.melanin, melanin_sigma=base.melanin_sigma, noise=noise)
+    # relative change against the neutral frames' mean hemoglobin, by the delta method
+    h, cov = est.hemoglobin, est.covariance
+    g_ref = np.zeros(h.size)
+    g_ref[neutral] = 1.0 / len(neutral)
+    ref = float(g_ref @ h)
+    change = h / ref - 1.0
+    sig = np.empty(h.size)
+    for f in range(h.size):
+        g = -h[f] / ref ** 2 * g_ref
+        g[f] += 1.0 / ref
+        sig[f] = np.sqrt(max(float(g @ cov @ g), 0.0) + (est.mismatch_floor * change[f]) ** 2)
+    return {"hemoglobin": h, "hemoglobin_sigma": est.hemoglobin_sigma, "relative_change": change,
+            "relative_change_sigma": sig, "texels": est.texels, "melanin": est.melanin,
+            "melanin_sigma": base.melanin_sigma, "neutral": neutral}

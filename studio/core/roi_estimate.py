@@ -51,9 +51,12 @@ from studio.core.primaries import SixPrimaryModel
 __all__ = ["RoiPixels", "RoiEstimate", "roi_pixels", "solve_roi", "MISMATCH_FLOOR"]
 
 #: Relative model-mismatch floor of an ROI's hemoglobin *change* (fraction of the change), added
-#: in quadrature to the statistical σ of :meth:`RoiEstimate.change`. Calibrated on the tuning half
-#: of the Xiao 2016 spectra (see the module docstring and docs/science.md §5).
-MISMATCH_FLOOR = 0.0
+#: in quadrature to the statistical σ of :meth:`RoiEstimate.change`: the 68.3th percentile of the
+#: noise-free error of a +50 % blood change on the tuning half of the Xiao 2016 spectra (even rows)
+#: through the default pair (Nikon 5100 + band-pass 500-600 + LED-B3): 0.169 for melanin held
+#: from the reference ROI, 0.161 for melanin shared by the frames (benchmarks/bench_roi_estimate.py;
+#: held-out coverage in docs/science.md §5).
+MISMATCH_FLOOR = 0.17
 
 _GRID = (64, 48)  # coarse start grid (melanin × hemoglobin coordinates)
 

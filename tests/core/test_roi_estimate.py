@@ -42,11 +42,11 @@ def test_temporal_frames_share_the_held_melanin_and_report_the_change_with_sigma
     before, after = _roi(pair_model, rng, 200), _roi(pair_model, rng, 200, hemoglobin=0.012)
     neutral = solve_roi(before, pair_model)
     both = solve_roi([roi_pixels(before), roi_pixels(after)], pair_model, melanin=neutral.melanin,
-                     melanin_sigma=neutral.melanin_sigma)
+                     melanin_sigma=neutral.melanin_sigma, mismatch_floor=0.0)  # model pixels: exact
     assert both.mode == "temporal" and both.melanin == neutral.melanin
     k, sigma = both.change(1, 0)
     assert abs(k - 0.5) < 3 * sigma and 0 < sigma < 0.1
-    shared = solve_roi([before, after], pair_model)  # melanin solved from both frames
+    shared = solve_roi([before, after], pair_model, mismatch_floor=0.0)  # melanin from both frames
     assert abs(shared.change(1, 0)[0] - 0.5) < 3 * shared.change(1, 0)[1]
     assert shared.texels.tolist() == [200, 200] and shared.hemoglobin.shape == (2,)
 

@@ -25,7 +25,8 @@ from studio.core.chromophores import DEFAULT_NOISE
 from studio.engine import chromophore_steps as steps
 from studio.engine.progress import Progress
 
-__all__ = ["Mode", "MODES", "mode", "saturation_limit", "invert_mode", "roi_estimate", "roi_time_curve"]
+__all__ = ["Mode", "MODES", "mode", "saturation_limit", "invert_mode", "roi_estimate", "roi_time_curve",
+           "roi_estimate_step", "format_roi_estimate"]
 
 
 @dataclass(frozen=True)
@@ -165,3 +166,31 @@ def roi_time_curve(frames, model, rows: slice, cols: slice, neutral=(0,), noise:
     return {"hemoglobin": h, "hemoglobin_sigma": est.hemoglobin_sigma, "relative_change": change,
             "relative_change_sigma": sig, "texels": est.texels, "melanin": est.melanin,
             "melanin_sigma": base.melanin_sigma, "neutral": neutral}
+
+
+def roi_estimate_step(ctx: Progress, frame, model, key, rows, cols, reference=None,
+                      noise: float = DEFAULT_NOISE, saturation: float | None = None) -> dict:
+    """Engine step of :func:`roi_estimate` (a 2048² ROI's scatter takes ~0.1 s: not on the GUI thread)."""
+    ctx.progress(0.0, "joint ROI estimate")
+    out = roi_estimate(frame, model, key, rows, cols, reference, noise, saturation)
+    ctx.progress(1.0, "ROI estimated")
+    return out
+
+
+def format_roi_estimate(est: dict) -> str:
+    """One line per figure of :func:`roi_estimate`, in percent (what the GUI and CLI print)."""
+    def pm(name, scale=100.0, signed=False):
+        v, s = est[name]
+        return f"{v * scale:{'+' if signed else ''}.3f} ± {s * scale:.3f}"
+
+    lines = [f"joint ROI estimate ({est['mode']}, {est['texels']:,} texels"
+             + (f", {sum(est['excluded'].values()):,} masked" if est.get("excluded") else "") + ")",
+             f"hemoglobin {pm('hemoglobin')} %", f"melanin {pm('melanin')} %"]
+    if "relative_change" in est:
+        lines += [f"reference hemoglobin {pm('reference_hemoglobin')} %",
+                  f"Δ hemoglobin {pm('delta_hemoglobin', signed=True)} %",
+                  f"relative change {pm('relative_change', 100.0, True)} % "
+                  f"(σ with the {est['mismatch_floor']:.0%} model-mismatch floor)"]
+    if est.get("birge", 1.0) > 1.5:
+        lines.append(f"residual {est['birge']:.1f}× the stated noise: σ scaled up by it")
+    return "\n".join(lines)

@@ -54,10 +54,23 @@ def test_sample_delta_run_probe_and_roi(inspector, qtbot):
     np.testing.assert_allclose(info["model_values"], info["values"], atol=0.01)
 
     rows, cols = slice(100, 140), slice(60, 100)
-    inspector.view.set_roi(rows, cols)
+    with qtbot.waitSignal(inspector.roi_estimated, timeout=60000) as joint:
+        inspector.view.set_roi(rows, cols)
     stats = inspector.roi_table.stats["hemoglobin"]
     assert stats["mean"] == pytest.approx(float(np.nanmean(m.hemoglobin[rows, cols])), rel=1e-5)
     assert stats["valid"] == 1600
+    # the joint ROI estimate (one hemoglobin for the ROI) is shown with its 1σ
+    from studio.app.inspector import roi_estimate
+
+    est = joint.args[0]
+    assert est == inspector.roi_joint and est["texels"] == 1600 and est["mode"] == "delta"
+    direct = roi_estimate(inspector.pixels, inspector.model, "delta", rows, cols, inspector.reference_pixels,
+                          inspector.noise.value(), inspector.saturation)
+    assert est["relative_change"] == pytest.approx(direct["relative_change"])
+    k_true = truth.truth["flushed"]["hemoglobin"][rows, cols].mean() / truth.truth["neutral"]["hemoglobin"][rows, cols].mean() - 1
+    assert abs(est["relative_change"][0] - k_true) < max(2 * est["relative_change"][1], 0.05)
+    text = inspector.roi_joint_label.text()
+    assert "relative change" in text and "±" in text
 
 
 def test_map_controls_colormap_and_manual_range(inspector, qtbot):

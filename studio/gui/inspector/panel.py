@@ -18,7 +18,7 @@ from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QGroupBox
                                QLabel, QMessageBox, QProgressBar, QPushButton, QSplitter, QTabBar,
                                QVBoxLayout, QWidget)
 
-from studio.app.inspector import MODES, invert_mode, saturation_limit
+from studio.app.inspector import MODES, format_roi_estimate, invert_mode, roi_estimate_step, saturation_limit
 from studio.core.chromophores import DEFAULT_NOISE
 from studio.core.primaries import SixPrimaryModel
 from studio.engine import chromophore_steps as steps
@@ -52,6 +52,7 @@ class InspectorPanel(QWidget):
     result_ready = Signal(object)
     exported = Signal(list)
     step_failed = Signal(str)
+    roi_estimated = Signal(dict)   # the joint ROI estimate shown (studio.app.inspector.roi_estimate)
 
     def __init__(self, window):
         super().__init__()
@@ -63,6 +64,9 @@ class InspectorPanel(QWidget):
         self.result: steps.ChromophoreResult | None = None
         self.source = ""
         self._job = None
+        self._roi_job = None       # the joint ROI estimate running in the engine
+        self._roi_pending = None   # the latest ROI asked for while one runs (coalesced)
+        self.roi_joint: dict = {}
         self._probed: tuple[int, int] | None = None
         self.display: dict[str, np.ndarray] = {}   # "clear" / "filtered" → uint8 RGB for the tabs
         self._build()
@@ -131,7 +135,14 @@ class InspectorPanel(QWidget):
         QVBoxLayout(probe_box).addWidget(self.probe_widget)
         self.roi_table = RoiTable()
         roi_box = QGroupBox("ROI statistics (drag the blue rectangle)")
-        QVBoxLayout(roi_box).addWidget(self.roi_table)
+        roi_lay = QVBoxLayout(roi_box)
+        roi_lay.addWidget(self.roi_table)
+        self.roi_joint_label = QLabel("")
+        self.roi_joint_label.setToolTip("One melanin and hemoglobin for the whole ROI, per-texel shading and "
+                                        "specular, solved jointly: converges as the ROI grows (the table's "
+                                        "mean of per-texel values keeps their noise bias). ±1σ.")
+        self.roi_joint_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        roi_lay.addWidget(self.roi_joint_label)
         self.summary = QLabel("Open a texture pair or load the sample.")
         self.summary.setWordWrap(True)
         right = QWidget()
@@ -377,6 +388,43 @@ class InspectorPanel(QWidget):
             maps["relative_change"] = self.result.relative_change
         scales = {k: (MAP_STYLE[k][2], MAP_STYLE[k][3]) for k in maps}
         self.roi_table.update_stats(roi_statistics(maps, rows, cols), scales)
+        self._roi_pending = (rows, cols)
+        if self._roi_job is None:
+            self._start_roi_estimate()
+
+    def _start_roi_estimate(self) -> None:
+        """The joint ROI estimate of the latest ROI, in the engine (ROI moves while one runs are
+        coalesced into one more run)."""
+        if self._roi_pending is None or self.result is None:
+            return
+        rows, cols = self._roi_pending
+        self._roi_pending = None
+        result = self.result
+        reference = self.reference_pixels if MODES[result.mode].needs_reference else None
+        self.roi_joint_label.setText("joint ROI estimate: solving…")
+        bridge = self.window.engine_bridge.create(
+            roi_estimate_step, self.pixels, self.model, result.mode, rows, cols, reference,
+            self.noise.value(), self.saturation, name="ROI estimate")
+        self._roi_job = bridge
+        bridge.finished.connect(lambda est: self._roi_estimate_done(bridge, result, est))
+        bridge.failed.connect(lambda msg, tb: self._roi_estimate_done(bridge, result, {"error": msg}))
+        bridge.cancelled.connect(lambda: self._roi_estimate_done(bridge, result, {"error": "cancelled"}))
+        self.window.engine_bridge.start(bridge)
+
+    def _roi_estimate_done(self, bridge, result, est: dict) -> None:
+        if self._roi_job is bridge:
+            self._roi_job = None
+        if self._roi_pending is not None:
+            self._start_roi_estimate()
+            return
+        if result is not self.result:
+            return
+        self.roi_joint = est
+        if "error" in est:
+            self.roi_joint_label.setText(f"joint ROI estimate: {est['error']}")
+        else:
+            self.roi_joint_label.setText(format_roi_estimate(est))
+        self.roi_estimated.emit(est)
 
     # -- export ------------------------------------------------------------------------------
     def export(self, folder: str | Path, formats=("exr", "png")) -> None:

@@ -40,8 +40,12 @@ def test_chromophores_on_a_texture_pair_from_disk(tmp_path):
 
 
 def test_chromophores_delta_on_the_sample(tmp_path):
-    out = studio("chromophores", "--sample", "--mode", "delta", "--out", tmp_path, "--format", "exr", "--quiet")
+    out = studio("chromophores", "--sample", "--mode", "delta", "--out", tmp_path, "--format", "exr", "--quiet",
+                 "--roi", 150, 250, 190, 290)
     summary = json.loads(out.stdout)
+    roi = summary["roi"]  # the joint ROI estimate with its 1σ
+    assert roi["texels"] == 1600 and roi["box"] == [150, 250, 190, 290] and roi["mode"] == "delta"
+    assert roi["relative_change"][1] > 0 and "±" in roi["text"]
     assert "delta_hemoglobin.exr" in {p.split("/")[-1] for p in summary["written"]}
     assert summary["mode"] == "delta" and summary["delta_hemoglobin"]["p95"] > 0   # not "temporal"
     from studio.synth.skin_maps import make_skin_maps
@@ -55,6 +59,7 @@ def test_chromophores_delta_on_the_sample(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["chromophores", "missing_clear.png", "missing_filtered.png", "--out", "x"], "file not found"),
     (["chromophores", "--sample", "--out", "x", "--format", "jpg"], "--format"),
+    (["chromophores", "--sample", "--out", "x", "--roi", "0", "0", "9999", "10"], "not inside"),
     (["chromophores", "a.png", "b.png", "--out", "x", "--mode", "temporal"], "file not found"),
     (["chromophores", "--sample", "--out", "x", "--filter", "longpass-475"], "brings its own camera pair"),
     (["chromophores", "a.png", "b.png", "--out", "x", "--filter", "longpass-999"], "unknown filter"),

@@ -32,6 +32,9 @@ def register(sub) -> None:
                    help="reference frame's texture pair (temporal and delta modes)")
     p.add_argument("--noise", type=float, default=None,
                    help="per-channel pixel noise σ, linear units (default 0.0015)")
+    p.add_argument("--roi", nargs=4, type=int, metavar=("X0", "Y0", "X1", "Y1"),
+                   help="also report this region (texel columns X0..X1-1, rows Y0..Y1-1) by the joint "
+                        "ROI estimator: one hemoglobin and melanin for the region, ±1σ (JSON key 'roi')")
     p.add_argument("--format", default="exr,png", help="comma list of exr, png (default both)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_model_options(p)
@@ -88,6 +91,27 @@ def run(args) -> int:
                               quiet=True)
     summary = dict(result.summary)
     summary["written"] = [str(p) for p in paths]
+    if args.roi:
+        summary["roi"] = _roi_summary(args.roi, frame, model, mode, reference, noise, saturation)
     json.dump(summary, sys.stdout, indent=1)
     print()
     return 0
+
+
+def _roi_summary(box, frame, model, mode, reference, noise, saturation) -> dict:
+    """The joint ROI estimate of ``box`` (x0, y0, x1, y1) as JSON-ready values, and its text."""
+    from studio.app.inspector import format_roi_estimate, roi_estimate
+
+    x0, y0, x1, y1 = box
+    h, w = frame.shape[:2]
+    if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+        raise CliError(f"--roi {x0} {y0} {x1} {y1} is not inside the {w}×{h} texture "
+                       "(give X0 < X1 ≤ width, Y0 < Y1 ≤ height)")
+    try:
+        est = roi_estimate(frame, model, mode, slice(y0, y1), slice(x0, x1), reference, noise, saturation)
+    except ValueError as exc:
+        raise CliError(f"--roi: {exc}") from None
+    out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in est.items()}
+    out["box"] = [x0, y0, x1, y1]
+    out["text"] = format_roi_estimate(est)
+    return out

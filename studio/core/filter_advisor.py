@@ -34,7 +34,7 @@ import numpy as np
 from studio.core.primaries import SixPrimaryModel
 from studio.core.skin import PARAM_NAMES, SkinModel, default_model
 
-__all__ = ["FilterScore", "rank_filters", "default_skin_samples", "hemoglobin_crb"]
+__all__ = ["FilterScore", "rank_filters", "default_skin_samples", "hemoglobin_crb", "predicted_roi_error"]
 
 
 @dataclass
@@ -160,3 +160,31 @@ def rank_filters(clear_response, illuminant, filters: dict[str, np.ndarray],
     reference = {"three_rgb_no_specular": float(np.median(hemoglobin_crb(plain, samples, noise, unknowns="three"))),
                  "six_without_filter": float(np.median(hemoglobin_crb(plain, samples, noise, unknowns="six")))}
     return scores, reference
+
+
+def predicted_roi_error(model: SixPrimaryModel, skin_params: dict[str, np.ndarray] | None = None, *,
+                        texels: int = 25, noise: float = 0.005, change: float = 0.5,
+                        specular: float = 0.1, diffuse: float = 0.85, channel_noise_scale=None,
+                        mismatch_floor: float | None = None) -> float:
+    """The median relative error |k̂ − k|/k a user will see tracking a blood change k on an ROI of
+    ``texels`` texels with the joint temporal estimator (:mod:`studio.core.roi_estimate`).
+
+    Statistical part: the temporal Cramér-Rao bound per texel before and after the change
+    (σ₀, σ₁ relative to Ch, :func:`hemoglobin_crb`), which the joint estimate averages down,
+    σ_k = (1 + k)·√(σ₀² + σ₁²)/√N; plus the model-mismatch floor (a fraction of k, the one
+    calibrated on real skin) in quadrature; the median of |N(0, σ)| is 0.6745σ, taken over the skin
+    samples (default: :func:`default_skin_samples`). ``specular`` and ``diffuse`` are the
+    protocol's mean weights (specular 0-0.2, shading 0.7-1.0).
+    """
+    from studio.core.roi_estimate import MISMATCH_FLOOR
+
+    floor = MISMATCH_FLOOR if mismatch_floor is None else float(mismatch_floor)
+    samples = dict(skin_params or default_skin_samples())
+    after = dict(samples, hemoglobin=np.asarray(samples["hemoglobin"], float) * (1.0 + change))
+    kw = dict(noise=noise, channel_noise_scale=channel_noise_scale, diffuse=diffuse, specular=specular,
+              unknowns="temporal")
+    s0 = hemoglobin_crb(model, samples, **kw)
+    s1 = hemoglobin_crb(model, after, **kw)
+    stat = (1.0 + change) * np.sqrt(s0 ** 2 + s1 ** 2) / np.sqrt(max(int(texels), 1))
+    total = np.sqrt(stat ** 2 + (floor * change) ** 2)
+    return float(0.6745 * np.median(total) / abs(change))

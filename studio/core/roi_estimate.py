@@ -53,10 +53,10 @@ __all__ = ["RoiPixels", "RoiEstimate", "roi_pixels", "solve_roi", "MISMATCH_FLOO
 #: Relative model-mismatch floor of an ROI's hemoglobin *change* (fraction of the change), added
 #: in quadrature to the statistical σ of :meth:`RoiEstimate.change`: the 68.3th percentile of the
 #: noise-free error of a +50 % blood change on the tuning half of the Xiao 2016 spectra (even rows)
-#: through the default pair (Nikon 5100 + band-pass 500-600 + LED-B3): 0.169 for melanin held
-#: from the reference ROI, 0.161 for melanin shared by the frames (benchmarks/bench_roi_estimate.py;
-#: held-out coverage in docs/science.md §5).
-MISMATCH_FLOOR = 0.17
+#: through the default pair (Nikon 5100 + band-pass 500-600 + LED-B3): 0.177 for melanin held
+#: from the reference ROI, 0.169 for melanin shared by the frames (1,098 spectra,
+#: benchmarks/bench_roi_estimate.py; held-out coverage in docs/science.md §5).
+MISMATCH_FLOOR = 0.18
 
 _GRID = (64, 48)  # coarse start grid (melanin × hemoglobin coordinates)
 
@@ -127,6 +127,8 @@ class RoiEstimate:
         and the model-mismatch floor × |k| in quadrature."""
         h = self.hemoglobin
         a, b = h[frame], h[reference]
+        if not b > 0.0:  # the reference at the lookup range's end (no blood): no relative change
+            return float("nan"), float("inf")
         k = a / b - 1.0
         g = np.zeros(h.size)
         g[frame] += 1.0 / b

@@ -56,3 +56,15 @@ def test_bound_predicts_the_inversion_error_under_noise():
                            noise=rel_noise, specular=0.05)[0]
     print(f"\nσ(Ch)/Ch: empirical {empirical:.3f}, Cramér-Rao bound {bound:.3f}")
     assert 0.8 * bound < empirical < 1.5 * bound
+
+
+def test_predicted_roi_error_falls_with_texels_to_the_mismatch_floor(pair_model):
+    from studio.core.filter_advisor import predicted_roi_error
+    from studio.core.roi_estimate import MISMATCH_FLOOR
+
+    e = [predicted_roi_error(pair_model, texels=n) for n in (1, 25, 400, 10 ** 6)]
+    assert e[0] > e[1] > e[2] > e[3]
+    assert e[3] == pytest.approx(0.6745 * MISMATCH_FLOOR, rel=1e-3)  # median |N(0, floor·k)| / k
+    stat = [predicted_roi_error(pair_model, texels=n, mismatch_floor=0.0) for n in (25, 100)]
+    assert stat[0] == pytest.approx(2 * stat[1], rel=1e-6)  # the bound averages down as 1/√N
+    assert predicted_roi_error(pair_model, texels=25, noise=0.01) > e[1]

@@ -124,3 +124,88 @@ def test_skin_fit_warns_when_fits_end_at_a_bound(tmp_path):
     out = studio("skin", "fit", src, "--out", tmp_path / "p.csv", check=False)
     assert json.loads(out.stdout)["fraction_at_bound"] == 1.0
     assert "warning: 100% of the fits ended at a parameter bound" in out.stderr
+
+
+# -- issue 14 §4: bad input refused, at the reader, before any work ------------------------------
+def _skin_rows(n=3):
+    from studio.core.skin import default_model
+
+    return default_model().reflectance(np.linspace(0.02, 0.06, n), np.linspace(0.004, 0.012, n), surface=0.02)
+
+
+def test_skin_fit_refuses_mixed_units_instead_of_rescaling(tmp_path):
+    """One "45" in a file of fractions divided the whole file by 100 and fitted garbage, flagged
+    valid; rows in mixed units passed too. Each is refused, naming the lines."""
+    wl = np.arange(400, 721, 10)
+    rows = _skin_rows(3)
+    header = "id," + ",".join(map(str, wl))
+
+    def write(name, table):
+        path = tmp_path / name
+        path.write_text(header + "\n" + "\n".join(f"s{k}," + ",".join(f"{v:.6g}" for v in r)
+                                                    for k, r in enumerate(table)) + "\n")
+        return path
+
+    one_value = rows.copy()
+    one_value[1, 5] = 45.0                         # a percent slipped in among fractions
+    out = studio("skin", "fit", write("one.csv", one_value), "--out", tmp_path / "p.csv", check=False)
+    assert out.returncode == 2 and "line 3" in out.stderr and "mixed units" in out.stderr
+    assert not (tmp_path / "p.csv").exists()
+    mixed_rows = rows.copy()
+    mixed_rows[0] *= 100                           # one row in percent, the others in fractions
+    out = studio("skin", "fit", write("rows.csv", mixed_rows), "--out", tmp_path / "p.csv", check=False)
+    assert out.returncode == 2 and "mixed units" in out.stderr and "line 2" in out.stderr
+    # one unit throughout, percent or fraction, fits the same
+    a = json.loads(studio("skin", "fit", write("pct.csv", rows * 100), "--out", tmp_path / "a.csv").stdout)
+    b = json.loads(studio("skin", "fit", write("frac.csv", rows), "--out", tmp_path / "b.csv").stdout)
+    assert a["n"] == b["n"] == 3
+    def fitted(name):
+        return np.array([[float(x) for x in r[1:]] for r in list(csv.reader((tmp_path / name).open()))[1:]])
+
+    np.testing.assert_allclose(fitted("a.csv"), fitted("b.csv"), rtol=1e-6, atol=1e-9)
+
+
+def test_chromophores_refuses_8_bit_srgb_images(tmp_path):
+    """8-bit PNGs are display images (sRGB); taken as linear they gave hemoglobin −37 %."""
+    import cv2
+
+    from studio.synth.sample_texture import make_sample
+
+    sample = make_sample(32)
+    for name, px in (("clear", sample.frames["neutral"][..., :3]), ("filtered", sample.frames["neutral"][..., 3:])):
+        srgb = np.where(px <= 0.0031308, 12.92 * px, 1.055 * np.clip(px, 0, 1) ** (1 / 2.4) - 0.055)
+        cv2.imwrite(str(tmp_path / f"{name}.png"), np.round(np.clip(srgb, 0, 1) * 255).astype(np.uint8)[..., ::-1])
+    out = studio("chromophores", tmp_path / "clear.png", tmp_path / "filtered.png", "--out", tmp_path / "maps",
+                 "--quiet", check=False)
+    assert out.returncode == 2 and "clear.png" in out.stderr and "8-bit" in out.stderr and "linear 16-bit" in out.stderr
+    assert not (tmp_path / "maps").exists()
+
+
+def test_chromophores_out_being_a_file_fails_before_the_inversion(tmp_path, monkeypatch, capsys):
+    from studio.app import inspector
+    from studio.cli import main
+
+    ran = []
+    real = inspector.invert_mode
+    monkeypatch.setattr(inspector, "invert_mode", lambda *a, **k: ran.append(1) or real(*a, **k))
+    target = tmp_path / "maps"
+    target.write_text("a file where the maps folder should go")
+    assert main(["chromophores", "--sample", "--out", str(target), "--quiet"]) == 2
+    assert "is a file" in capsys.readouterr().err and ran == []          # refused before any work
+    assert target.read_text().startswith("a file")
+    assert main(["chromophores", "--sample", "--out", str(target / "sub"), "--quiet"]) == 2
+    assert "is a file" in capsys.readouterr().err and ran == []
+
+
+def test_a_model_file_asking_a_huge_lookup_surface_is_refused(tmp_path):
+    from studio.core.primaries import MAX_LUT_NODES, SixPrimaryModel
+    from studio.synth.sample_texture import make_sample
+
+    data = make_sample(8).model.to_dict()
+    for bad in ([20000, 20000], [1, 96], [192], ["a", 3]):
+        path = tmp_path / "pair.json"
+        path.write_text(json.dumps({**data, "lut_size": bad}))
+        with pytest.raises(ValueError, match=f"lut_size must be two"):
+            SixPrimaryModel.load(path)
+    path.write_text(json.dumps({**data, "lut_size": [MAX_LUT_NODES, 2]}))
+    assert SixPrimaryModel.load(path).lut_size == (MAX_LUT_NODES, 2)   # the bound itself is allowed

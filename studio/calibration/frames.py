@@ -27,7 +27,7 @@ from studio.calibration.errors import ChartFootageError
 from studio.session import Session
 from studio.session.video import VideoError, VideoReader
 
-__all__ = ["FrameAverage", "average_frames", "chart_video_path", "fully_lit"]
+__all__ = ["FrameAverage", "average_frames", "chart_video", "chart_video_path", "fully_lit"]
 
 #: rows per band of the brightness profile (noise of a band's mean falls with its pixel count)
 BAND_ROWS = 8
@@ -70,6 +70,12 @@ class FrameAverage:
 
 def chart_video_path(session: Session, chart_name: str, camera_id: str) -> Path:
     """The file of ``camera_id``'s recording of chart ``chart_name`` (manifest ``calibration.charts``)."""
+    return session.path(chart_video(session, chart_name, camera_id).path)
+
+
+def chart_video(session: Session, chart_name: str, camera_id: str):
+    """The manifest :class:`~studio.session.manifest.Video` of ``camera_id``'s recording of
+    chart ``chart_name``; :class:`ChartFootageError` when there is none."""
     captures = [c for c in session.manifest.calibration.charts if c.chart == chart_name]
     if not captures:
         have = sorted({c.chart for c in session.manifest.calibration.charts}) or ["none"]
@@ -77,7 +83,7 @@ def chart_video_path(session: Session, chart_name: str, camera_id: str) -> Path:
                                 f"{', '.join(have)}): film the chart with every camera, or measure another chart")
     for cap in captures:
         if camera_id in cap.videos:
-            return session.path(cap.videos[camera_id].path)
+            return cap.videos[camera_id]
     raise ChartFootageError(f"camera {camera_id} has no footage of chart {chart_name} (cameras with it: "
                             f"{', '.join(sorted(captures[0].videos))}): film the chart with {camera_id}")
 

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from studio.calibration.detection import ChartDetection, detect_chart, detection_from_corners
-from studio.calibration.errors import CalibrationInputError
-from studio.calibration.frames import average_frames, chart_video_path
+from studio.calibration.errors import CalibrationInputError, ChartFootageError
+from studio.calibration.frames import average_frames, chart_video
 from studio.calibration.sampling import sample_patches
 from studio.core.charts import chart as get_chart
 from studio.engine.progress import Progress, as_progress
@@ -59,7 +59,11 @@ def measure_camera(session: Session, camera_id: str, chart_name: str, *, manual=
     :class:`~studio.calibration.errors.ChartNotFound` / :class:`~studio.calibration.errors.WrongChart`.
     """
     chart = get_chart(chart_name)
-    path = chart_video_path(session, chart_name, camera_id)
+    video = chart_video(session, chart_name, camera_id)
+    path = session.path(video.path)
+    wrong_size = session.video_problems(camera_id, video, decode=False).get("resolution")
+    if wrong_size:   # chart geometry and corners are in this camera's pixels: another size is another video
+        raise ChartFootageError(f"chart footage of camera {camera_id}: {wrong_size}")
     ctx = as_progress(ctx)
     avg = average_frames(path, n_frames, camera=camera_id, ctx=ctx.subrange(0.0, 0.8))
     ctx.progress(0.85, f"{camera_id}: finding {chart_name}")

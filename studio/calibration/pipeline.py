@@ -35,6 +35,8 @@ import numpy as np
 from studio import __version__
 from studio.calibration import store
 from studio.calibration.errors import CalibrationInputError
+from studio.engine.jobs import Cancelled
+from studio.session.video import VideoError
 from studio.calibration.result import CameraCalibration, PatchTable, Review, Thresholds, relative_error
 from studio.core import library
 from studio.core.radiometric import estimate_response, reprojection_delta_e
@@ -355,8 +357,15 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
             cam = futures[future]
             try:
                 cal, _ = future.result()
+            except Cancelled:
+                raise
             except CalibrationInputError as exc:
                 errors[cam] = str(exc)
+            except VideoError as exc:   # a video the measurement did not expect to fail
+                errors[cam] = f"camera {cam}: {exc}"
+            except Exception as exc:  # noqa: BLE001 — one camera's fault must not lose the others' results
+                errors[cam] = (f"camera {cam}: calibration failed unexpectedly ({type(exc).__name__}: {exc}); "
+                               "the other cameras were calibrated and saved — please report this")
             else:
                 if save:
                     store.save_calibration(session, cal)

@@ -42,12 +42,16 @@ def run(args) -> int:
     from studio.app.inspector import invert_mode, mode as get_mode, saturation_limit
     from studio.cli.progress import run_with_progress
     from studio.core.chromophores import DEFAULT_NOISE
-    from studio.core.images import ImageError, read_texture_pair
+    from studio.core.images import ImageError, check_map_folder, read_texture_pair
     from studio.engine import chromophore_steps as steps
 
     formats = tuple(f.strip() for f in args.format.split(",") if f.strip())
     if not set(formats) <= {"exr", "png"}:
         raise CliError(f"--format takes exr and/or png, got {args.format!r}")
+    try:   # before the inversion: a bad --out must not cost the whole run
+        check_map_folder(args.out)
+    except ImageError as exc:
+        raise CliError(f"--out {exc}") from None
     noise = DEFAULT_NOISE if args.noise is None else args.noise
     if args.sample:
         if args.clear or args.filtered:

@@ -4,7 +4,7 @@ Textures are returned as float32 (H, W, C) in *linear* units: EXR values as stor
 PNG/TIFF scaled to [0, 1] by their full code range (8- or 16-bit), so a 16-bit texture's 65535
 reads 1.0 and counts as saturated. The studio's texture pairs are linear and white-balanced (the
 pixel convention of :mod:`studio.core.primaries`): integer files hold those values directly, no
-gamma. Writes are atomic (temporary file, then rename): a crash never leaves half a map.
+gamma — so :func:`read_texture_pair` refuses 8-bit files, which are display (sRGB) images. Writes are atomic (temporary file, then rename): a crash never leaves half a map.
 
 Every failure is an :class:`ImageError` whose message names the file and what is wrong.
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ImageError", "Texture", "read_image", "write_image", "read_texture_pair", "write_maps",
+__all__ = ["ImageError", "Texture", "read_image", "write_image", "read_texture_pair", "check_map_folder", "write_maps",
            "MAP_UNITS"]
 
 #: units of each exported map (written to EXR headers and the PNG sidecar)
@@ -153,10 +153,18 @@ def write_image(path: str | Path, pixels: np.ndarray, *, channel_names: list[str
 def read_texture_pair(clear: str | Path, filtered: str | Path) -> tuple[np.ndarray, float]:
     """Load a clear and a filtered RGB texture of the same layout → ((H, W, 6) float32, saturation).
 
-    The six channels are (R, G, B, Rf, Gf, Bf). Alpha channels are dropped.
+    The six channels are (R, G, B, Rf, Gf, Bf). Alpha channels are dropped. 8-bit files are
+    refused (:class:`ImageError`): they are display-encoded, not linear.
     """
     a, b = read_image(clear), read_image(filtered)
     for tex in (a, b):
+        if tex.source_dtype == "uint8":
+            # 8-bit files are display images: sRGB-encoded (IEC 61966-2-1), not linear light.
+            # Read as linear they bias every map (issue 14 measured hemoglobin −37 %, specular ×100);
+            # 8 bits cannot hold a linear texture's shadows anyway
+            raise ImageError(f"{tex.path}: an 8-bit image is a display image (sRGB-encoded), not the "
+                             "linear texture the inversion needs; export the texture as linear 16-bit "
+                             "PNG/TIFF or EXR")
         if tex.pixels.shape[2] < 3:
             raise ImageError(f"{tex.path}: a texture needs RGB channels, found {tex.pixels.shape[2]}")
     if a.pixels.shape[:2] != b.pixels.shape[:2]:
@@ -167,6 +175,23 @@ def read_texture_pair(clear: str | Path, filtered: str | Path) -> tuple[np.ndarr
     return np.ascontiguousarray(six), min(a.saturation, b.saturation)
 
 
+def check_map_folder(folder: str | Path) -> Path:
+    """``folder`` as a place :func:`write_maps` can write to, checked before any work is done:
+    an existing file, a file on the way to it, or a folder that cannot be written raises
+    :class:`ImageError` (naming it). Creates nothing."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ImageError(f"{folder}: is a file, not a folder for the maps; give a folder (it is made if missing)")
+    probe = folder
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ImageError(f"{folder}: cannot be made, {probe} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ImageError(f"{folder}: cannot be written ({probe} is not writable)")
+    return folder
+
+
 def write_maps(folder: str | Path, maps: dict[str, np.ndarray], formats=("exr",),
                provenance: dict | None = None) -> list[Path]:
     """Write named 2-D maps as ``<name>.exr`` (float, units in the header) and/or ``<name>.png``
@@ -174,7 +199,7 @@ def write_maps(folder: str | Path, maps: dict[str, np.ndarray], formats=("exr",)
 
     Returns the written paths. ``provenance`` (JSON-able) is stored in ``maps.json``.
     """
-    folder = Path(folder)
+    folder = check_map_folder(folder)
     folder.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     index: dict = {"maps": {}, "provenance": provenance or {}}

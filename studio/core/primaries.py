@@ -47,6 +47,12 @@ class LutAxes:
     hemoglobin: np.ndarray  # (Nh,) = hemoglobin_max · v³
 
 
+#: most lookup nodes per axis. The surfaces are built from an (Nm, Nh, 33) float64 reflectance,
+#: 264 bytes a node before the skin model's intermediates: 1024² is ≈ 0.28 GB of it, the default
+#: 192 × 96 is 5 MB; a model file asking 20000² (issue 14: tried to allocate 27 GiB) is refused
+MAX_LUT_NODES = 1024
+
+
 class SixPrimaryModel:
     """Clear + filtered camera responses and light → six-primary pixels of skin.
 
@@ -94,7 +100,14 @@ class SixPrimaryModel:
         self.light_vector = np.ones(6)
         self.melanin_max = float(melanin_max)
         self.hemoglobin_max = float(hemoglobin_max)
-        self.lut_size = (int(lut_size[0]), int(lut_size[1]))
+        try:
+            size = tuple(int(n) for n in lut_size)
+        except (TypeError, ValueError):
+            raise ValueError(f"lut_size must be two integers (melanin, hemoglobin nodes), got {lut_size!r}") from None
+        if len(size) != 2 or not all(2 <= n <= MAX_LUT_NODES for n in size):
+            raise ValueError(f"lut_size must be two node counts in 2..{MAX_LUT_NODES}, got {lut_size!r} "
+                             f"(the default {(192, 96)} is within 2e-5 of the exact model)")
+        self.lut_size = size
         self._lut: np.ndarray | None = None
         self._axes: LutAxes | None = None
 

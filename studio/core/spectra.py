@@ -155,7 +155,8 @@ def read_spectra_table(path: str | Path, extrapolate_nm: float = 0.0) -> tuple[l
 
     Layout: optional ``#`` comment lines; a header row whose numeric entries are wavelengths in
     nm (e.g. ``id,400,410,...,720`` or ``360,370,...,740``); a non-numeric first column is an id.
-    Reflectance may be a fraction or percent (values > 1.5 are divided by 100). Returns (ids,
+    Reflectance may be a fraction or percent, the same in every row (:func:`_as_fraction`: a
+    file or a row in mixed units is refused, never rescaled as a whole). Returns (ids,
     spectra (N, 33) resampled onto :data:`WAVELENGTHS`). ``extrapolate_nm``: as :func:`resample`.
     """
     lines = [ln for ln in Path(path).read_text(encoding="utf-8-sig").splitlines()
@@ -182,7 +183,35 @@ def read_spectra_table(path: str | Path, extrapolate_nm: float = 0.0) -> tuple[l
             raise SpectralGridError(f"{path}, line {n}: expected {len(cols)} numbers") from None
         ids.append(row[id_col] if id_col is not None else str(n - 1))
     arr = np.array(values)
-    if np.nanmax(arr) > 1.5:
-        arr = arr / 100.0
+    arr = _as_fraction(arr, [n for n in range(2, len(rows) + 1)], path)
     order = np.argsort(wl)
     return ids, resample(np.array(wl)[order], arr[:, order].T, extrapolate_nm=extrapolate_nm).T
+
+
+#: above this a reflectance value is read as percent (a fraction is ≤ 1, a little more for
+#: gloss or fluorescence; skin in percent is 3-70 over 400-720 nm)
+PERCENT_ABOVE = 1.5
+
+
+def _as_fraction(arr: np.ndarray, lines: list[int], path) -> np.ndarray:
+    """(N, B) reflectance rows in one unit → fractions. A row is in percent when its largest value
+    exceeds :data:`PERCENT_ABOVE`. Refused (:class:`SpectralGridError`, naming the lines) when
+    rows disagree, or a row in percent has most of its values below that (one "45" among
+    fractions): dividing the file, or that row, by 100 would fit garbage and call it valid."""
+    def show(ns: list[int]) -> str:
+        return ", ".join(str(n) for n in ns[:8]) + (f" and {len(ns) - 8} more" if len(ns) > 8 else "")
+
+    percent = np.nanmax(arr, axis=1) > PERCENT_ABOVE
+    low_share = np.mean(arr <= PERCENT_ABOVE, axis=1)
+    mixed_rows = [n for n, p, share in zip(lines, percent, low_share) if p and share >= 0.5]
+    if mixed_rows:
+        raise SpectralGridError(
+            f"{path}, line {show(mixed_rows)}: mixed units within a row (most values look like fractions, "
+            f"some exceed {PERCENT_ABOVE:g} as percent would); give every value of a spectrum in one unit")
+    if percent.any() and not percent.all():
+        p_lines = [n for n, p in zip(lines, percent) if p]
+        f_lines = [n for n, p in zip(lines, percent) if not p]
+        raise SpectralGridError(
+            f"{path}: mixed units: line {show(p_lines)} look{'s' * (len(p_lines) == 1)} like percent "
+            f"(values above {PERCENT_ABOVE:g}), line {show(f_lines)} like fractions; give every row in one unit")
+    return arr / 100.0 if percent.any() else arr

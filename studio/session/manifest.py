@@ -54,7 +54,7 @@ from studio.session.paths import SessionPathError, check_relative, resolve_insid
 __all__ = ["FORMAT", "SCHEMA_VERSION", "MANIFEST_NAME", "SessionError", "Camera", "Light",
            "Video", "Take", "ChartCapture", "MultispectralImage", "MultispectralCapture",
            "BoardCapture", "Artifact", "Rig", "Calibration", "Manifest", "load_manifest",
-           "save_manifest", "manifest_path"]
+           "save_manifest", "manifest_path", "non_finite"]
 
 FORMAT = "studio.session"
 SCHEMA_VERSION = 1
@@ -478,6 +478,25 @@ def _check_files(root: Path, m: Manifest) -> list[str]:
     return problems
 
 
+def non_finite(data: Any, where: str = "") -> list[tuple[str, str]]:
+    """(location, "NaN" / "Infinity" / "-Infinity") of every non-finite float in a JSON tree.
+
+    Iterative (a deep tree must not overflow the interpreter's recursion limit)."""
+    out: list[tuple[str, str]] = []
+    stack: list[tuple[str, Any]] = [(where, data)]
+    while stack:
+        w, v = stack.pop()
+        if isinstance(v, float) and v != v:
+            out.append((w or "(top level)", "NaN"))
+        elif isinstance(v, float) and v in (float("inf"), float("-inf")):
+            out.append((w or "(top level)", "Infinity" if v > 0 else "-Infinity"))
+        elif isinstance(v, dict):
+            stack.extend((f"{w}.{k}" if w else str(k), x) for k, x in reversed(list(v.items())))
+        elif isinstance(v, (list, tuple)):
+            stack.extend((f"{w}[{i}]", x) for i, x in reversed(list(enumerate(v))))
+    return out
+
+
 def load_manifest(path: str | Path, *, check_files: bool = True) -> tuple[Manifest, Path]:
     """Read and validate a session manifest; returns ``(manifest, session folder)``.
 
@@ -495,6 +514,15 @@ def load_manifest(path: str | Path, *, check_files: bool = True) -> tuple[Manife
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise SessionError(source, [f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"]) from None
+    except RecursionError:   # the C decoder recurses per level: a 200k-deep file overflows it
+        raise SessionError(source, ["not a session manifest: nested too deeply to be read "
+                                    "(a manifest is a few levels deep)"]) from None
+    # Python's json reads NaN and ±Infinity, which JSON does not have: a manifest holding one was
+    # not written by the studio, and a NaN time or size would poison everything computed from it
+    problems = [f"{where}: {value} is not a number JSON allows; write a number (or null where "
+                "the field is optional)" for where, value in non_finite(data)]
+    if problems:
+        raise SessionError(source, problems)
     manifest, problems = _parse(data)
     root = mpath.parent
     if manifest is not None and check_files:
@@ -512,6 +540,11 @@ def save_manifest(folder: str | Path, manifest: Manifest) -> Path:
     names are not required to exist yet.
     """
     data = manifest.to_dict()
+    # never written: NaN and ±Infinity are not JSON (another reader would refuse the file)
+    problems = [f"{where}: {value} cannot be written (not a number JSON allows)"
+                for where, value in non_finite(data)]
+    if problems:
+        raise SessionError(str(manifest_path(folder)), problems)
     _, problems = _parse(data)
     target = manifest_path(folder)
     if problems:

@@ -156,6 +156,27 @@ class Session:
         self.update(put)
 
     # -- checks ------------------------------------------------------------------------------
+    def video_problems(self, camera_id: str, video, *, decode: bool = True) -> dict[str, str]:
+        """What is wrong with one of ``camera_id``'s videos (a manifest :class:`Video`) against the
+        manifest: ``{"unreadable" | "frames" | "resolution": message}`` (empty when it agrees).
+        ``decode`` also decodes its first frame. The one check behind :meth:`verify_videos` and
+        the steps that read a camera's footage (the chart measurement refuses another resolution)."""
+        problems: dict[str, str] = {}
+        res = tuple(self.manifest.rig.camera(camera_id).resolution)
+        try:
+            with VideoReader(self.path(video.path)) as r:
+                if len(r) != video.frames:
+                    problems["frames"] = f"{len(r)} frames in the file, {video.frames} in the manifest"
+                if r.resolution != res:
+                    problems["resolution"] = (f"{video.path} is {r.resolution[0]}×{r.resolution[1]}, camera "
+                                              f"{camera_id} records {res[0]}×{res[1]}: is it another "
+                                              "camera's video, or was it re-encoded?")
+                if decode:
+                    r.read(0)
+        except (VideoError, OSError) as exc:
+            problems["unreadable"] = str(exc)
+        return problems
+
     def verify_videos(self) -> list[str]:
         """Open every video and compare it with the manifest (frame count, resolution).
 
@@ -168,18 +189,7 @@ class Session:
         groups += [(f"calibration.boards[{i}]", b.videos) for i, b in enumerate(m.calibration.boards)]
         for where, videos in groups:
             for cam, v in videos.items():
-                w = f"{where}.videos.{cam}"
-                res = m.rig.camera(cam).resolution
-                try:
-                    with VideoReader(self.path(v.path)) as r:
-                        if len(r) != v.frames:
-                            problems.append(f"{w}: {len(r)} frames in the file, {v.frames} in the manifest")
-                        if r.resolution != tuple(res):
-                            problems.append(f"{w}: {r.resolution[0]}×{r.resolution[1]} in the file, "
-                                            f"{res[0]}×{res[1]} for camera {cam}")
-                        r.read(0)
-                except (VideoError, OSError) as exc:
-                    problems.append(f"{w}: {exc}")
+                problems += [f"{where}.videos.{cam}: {msg}" for msg in self.video_problems(cam, v).values()]
         return problems
 
     def verify(self) -> None:

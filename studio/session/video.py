@@ -247,8 +247,14 @@ class VideoReader:
 
     def _scan_pts(self) -> np.ndarray:
         """Presentation timestamps of every frame (from the packets; no decoding)."""
-        pts = [p.pts for p in self._container.demux(self._stream) if p.pts is not None and p.size]
-        self._container.seek(0, stream=self._stream)
+        import av
+
+        try:
+            pts = [p.pts for p in self._container.demux(self._stream) if p.pts is not None and p.size]
+            self._container.seek(0, stream=self._stream)
+        except av.error.FFmpegError as exc:
+            self._container.close()
+            raise VideoError(f"{self.path}: the container is damaged ({exc})") from None
         if not pts:
             raise VideoError(f"{self.path}: the video has no frames")
         return np.array(sorted(pts), dtype=np.int64)
@@ -304,13 +310,21 @@ class VideoReader:
         i = index + n if index < 0 else index
         if not 0 <= i < n:
             raise IndexError(f"{self.path}: frame {index} out of range (0..{n - 1})")
-        if self._iter is None or self._next_index != i:
-            self._iter = self._decode_from(i)
+        import av
+
         try:
+            if self._iter is None or self._next_index != i:
+                self._iter = self._decode_from(i)
             frame = next(self._iter)
         except StopIteration:
             self._iter = None
             raise VideoError(f"{self.path}: frame {i} could not be decoded") from None
+        except av.error.FFmpegError as exc:
+            # FFmpeg's errors (a garbled H.264 payload in an intact container: InvalidDataError)
+            # are the reader's to name; every caller handles VideoError
+            self._iter = None
+            raise VideoError(f"{self.path}: frame {i} could not be decoded: the video data is "
+                             f"damaged ({exc})") from None
         self._next_index = i + 1
         return self._convert(frame, mode)
 

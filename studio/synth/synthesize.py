@@ -28,6 +28,7 @@ from pathlib import Path
 from studio import __version__
 from studio.core import library
 from studio.engine.progress import as_progress
+from studio.session.manifest import MANIFEST_NAME
 from studio.session import (BoardCapture, Calibration, Camera, ChartCapture, Light, Manifest,
                             MultispectralCapture, MultispectralImage, Rig, Session, Take, Video)
 from studio.synth.board import BoardMotion, ChArUcoSpec
@@ -43,7 +44,7 @@ from studio.synth.rig_script import TakeTiming, VirtualHost
 from studio.synth.scenes import BoardScene, ChartScene, FaceScene
 from studio.synth.shoot import film
 from studio.synth.skin_maps import make_skin_maps
-from studio.synth.truth import TruthWriter
+from studio.synth.truth import TRUTH_FORMAT, TruthWriter
 
 __all__ = ["synthesize", "SynthResult", "EPOCH", "STROBE_HZ", "STROBE_WIDTH_US"]
 
@@ -132,6 +133,11 @@ def synthesize(ctx, out: str | Path, preset: str | Preset = "tiny", *, frames: i
         raise FileNotFoundError(f"mesh file not found: {mesh}")
     out = Path(out)
     final_session, final_truth = out / "session", out / "truth"
+    # --force replaces only what the virtual rig made: a real shoot is never deleted
+    not_ours = _not_synthetic(out)
+    if not_ours:
+        raise FileExistsError(f"{not_ours}; studio synth writes only into a new folder or over its own "
+                              f"outputs — choose another --out (nothing was changed)")
     if (final_session.exists() or final_truth.exists()) and not force:
         raise FileExistsError(f"{out} already holds a synthetic session; pass force=True (--force) to replace it")
     tmp = out / ".synth-partial"
@@ -155,6 +161,38 @@ def synthesize(ctx, out: str | Path, preset: str | Preset = "tiny", *, frames: i
     result.update(seconds=time.perf_counter() - t_start)
     return SynthResult(out, final_session, final_truth, p.name, int(seed), list(p.expressions),
                        result["seconds"], result["frames"], result)
+
+
+def _not_synthetic(out: Path) -> str:
+    """Why ``out`` holds something the virtual rig did not make ("" when it holds only its own
+    ``session``/``truth`` folders, or nothing). Read without the session layer's validation: a
+    damaged manifest still says whose it is, and a folder we cannot tell is not ours."""
+    import json
+
+    def kind(manifest: Path) -> str | None:
+        try:
+            data = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError):
+            return None
+        source = data.get("source") if isinstance(data, dict) else None
+        return source.get("kind") if isinstance(source, dict) else None
+
+    if (out / MANIFEST_NAME).exists():
+        return f"{out} is itself a session folder ({kind(out / MANIFEST_NAME) or 'unknown'} source)"
+    session, truth = out / "session", out / "truth"
+    if session.exists():
+        k = kind(session / MANIFEST_NAME) if session.is_dir() else None
+        if k != "synthetic":
+            what = f"a {k} session" if k else "something that is not a session made by studio synth"
+            return f"{session} holds {what}"
+    if truth.exists():
+        try:
+            fmt = json.loads((truth / "truth.json").read_text(encoding="utf-8")).get("format")
+        except (OSError, ValueError, AttributeError, RecursionError):
+            fmt = None
+        if fmt != TRUTH_FORMAT:
+            return f"{truth} is not a ground truth written by studio synth (no {TRUTH_FORMAT} truth.json)"
+    return ""
 
 
 def _shoot(p: Preset, seed: int, s_dir: Path, t_dir: Path, filt: str, mesh_path, calibration: bool, prog) -> dict:

@@ -145,3 +145,33 @@ def test_demo_calibrates_once_then_reuses(shoot, tmp_path):
     again = _calibrate(root, quiet=True)                              # stored: reused, not re-run
     assert (root / store.calibration_path("cam1")).stat().st_mtime_ns == stamp
     assert [r["camera"] for r in again["cameras"]] == [r["camera"] for r in first["cameras"]]
+
+
+def test_a_garbled_video_and_one_of_another_size_fail_their_cameras_only(shoot, tmp_path):
+    """Issue 14 §4: a garbled H.264 payload in one chart video (container intact) crashed the whole
+    calibration with FFmpeg's InvalidDataError and the cameras already measured were not saved; a
+    video of another resolution than its camera was never reported. Now each is its camera's
+    error, naming it, and the other cameras are calibrated and saved."""
+    from faults_support import garble_h264
+    from studio.session import VideoReader, VideoWriter
+
+    root = tmp_path / "session"
+    shutil.copytree(shoot.session, root)
+    s = Session.open(root)
+    for cap in s.manifest.calibration.charts:
+        garble_h264(root / cap.videos["cam2"].path)
+        path = root / cap.videos["cam4"].path      # cam4's footage re-encoded at half size
+        with VideoReader(path) as r:
+            frames = [f[::2, ::2].copy() for f in r.frames()]
+        with VideoWriter(path, 160, 120, 29.97) as w:
+            for f in frames:
+                w.write(f)
+    run = calibrate_session(None, root, ["cam1", "cam2", "cam4"])
+    assert list(run.calibrations) == ["cam1"] and sorted(run.errors) == ["cam2", "cam4"]
+    assert "camera cam2" in run.errors["cam2"] and "damaged" in run.errors["cam2"]
+    assert "camera cam4" in run.errors["cam4"] and "160×120" in run.errors["cam4"] and "320×240" in run.errors["cam4"]
+    assert store.load_calibration(root, "cam1").camera == "cam1"           # saved, on disk
+    assert not (root / store.calibration_path("cam2")).exists()
+    names = {a.name for a in Session.open(root).manifest.artifacts}
+    assert any("cam1" in n for n in names) and not any("cam2" in n or "cam4" in n for n in names)
+    assert Session.open(root).verify_videos()                              # the session check names them too

@@ -160,3 +160,32 @@ def test_crash_during_save_keeps_manifest(session_dir, monkeypatch):
     # no temporary file left; only the writer's (empty) lock file
     assert sorted(p.name for p in session_dir.iterdir() if p.name.startswith(".")) == [".session.lock"]
     assert (session_dir / ".session.lock").read_text() == ""
+
+
+@pytest.mark.parametrize("token, shown", [("NaN", "NaN"), ("Infinity", "Infinity"), ("-Infinity", "-Infinity")])
+def test_nan_and_infinity_are_refused_on_load_and_never_written(session_dir, token, shown):
+    """Python's json reads NaN and ±Infinity, which JSON does not have (issue 14 §4: they were
+    accepted and written back)."""
+    import json as _json
+
+    path = session_dir / "session.json"
+    good = path.read_text()
+    data = _json.loads(good)
+    data["takes"][0]["start"] = "@@"
+    path.write_text(_json.dumps(data).replace('"@@"', token))
+    with pytest.raises(SessionError, match=rf"takes\[0\]\.start: {shown} is not a number JSON allows"):
+        Session.open(session_dir)
+    path.write_text(good)
+    s = Session.open(session_dir)
+    s.manifest.takes[0].start = float(token.replace("Infinity", "inf"))
+    with pytest.raises(SessionError, match=rf"takes\[0\]\.start: {shown} cannot be written"):
+        s.save()
+    with pytest.raises(SessionError, match="cannot be written"):
+        s.update(lambda m: setattr(m.takes[0], "stop", float(token.replace("Infinity", "inf"))))
+    assert path.read_text() == good              # nothing was written
+
+
+def test_a_manifest_nested_too_deeply_is_refused(tmp_path):
+    (tmp_path / "session.json").write_text("[" * 200_000 + "]" * 200_000)
+    with pytest.raises(SessionError, match="nested too deeply"):
+        load_manifest(tmp_path)

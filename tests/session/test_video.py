@@ -92,3 +92,21 @@ def test_tone_curves():
         ToneCurve.from_table([0.0, 0.5, 0.5, 1.0])
     with pytest.raises(ValueError, match="unknown tone curve"):
         tone_curve("gamma3")
+
+
+def test_a_garbled_h264_payload_is_a_video_error_naming_the_file(tmp_path):
+    """Issue 14 §4: a damaged payload in an intact container raised FFmpeg's own
+    ``av.error.InvalidDataError`` out of the reader; every caller handles VideoError."""
+    from faults_support import garble_h264
+
+    path = tmp_path / "cam2.mp4"
+    with VideoWriter(path, 128, 96, 29.97, gop=8) as w:
+        for f in _frames(12):
+            w.write(f)
+    garble_h264(path)
+    with VideoReader(path) as r:                 # the container still opens and lists its frames
+        assert len(r) == 12 and r.resolution == (128, 96)
+        with pytest.raises(VideoError, match=r"cam2\.mp4: frame 0 could not be decoded: the video data is damaged"):
+            r.read(0)
+        with pytest.raises(VideoError, match="damaged"):
+            list(r.frames())

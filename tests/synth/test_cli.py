@@ -81,3 +81,32 @@ def test_demo_opens_the_window_on_the_session(main_window, tmp_path):
     if not hasattr(main_window, "open_session"):
         assert str(session) in main_window.statusBar().currentMessage()
     assert main_window.windowTitle().endswith("demo")
+
+
+def test_synth_force_never_replaces_a_real_capture_session(tmp_path, capsys):
+    """Issue 14 §4: ``studio synth --force`` into a folder holding a real capture session
+    deleted it. --force replaces only what the virtual rig made."""
+    from studio.session import Camera, Manifest, Rig
+
+    out = tmp_path / "shoot-day"
+    rig = Rig("real rig", 29.97, [Camera("cam1", 1, 1, "left", None, "camcorder", (1920, 1080), 29.97),
+                                  Camera("cam2", 2, 1, "right", "bandpass-500-600", "camcorder", (1920, 1080), 29.97)],
+              [], None)
+    Session.create(out / "session", Manifest("a real shoot", rig))          # source kind "capture"
+    (out / "session" / "takes").mkdir()
+    (out / "session" / "takes" / "precious.mp4").write_bytes(b"footage")
+    before = (out / "session" / "session.json").read_bytes()
+    assert main(["synth", "--out", str(out), *FAST, "--force"]) == 2
+    err = capsys.readouterr().err
+    assert "capture session" in err and "nothing was changed" in err
+    assert (out / "session" / "session.json").read_bytes() == before
+    assert (out / "session" / "takes" / "precious.mp4").read_bytes() == b"footage"
+    assert not (out / "truth").exists() and not (out / ".synth-partial").exists()
+    # the session folder itself given as --out: refused too (synth would nest a shoot in it)
+    assert main(["synth", "--out", str(out / "session"), *FAST, "--force"]) == 2
+    assert "is itself a session folder" in capsys.readouterr().err
+    # what the virtual rig made is still replaced with --force
+    fake = tmp_path / "virtual"
+    assert main(["synth", "--out", str(fake), *FAST]) == 0
+    assert main(["synth", "--out", str(fake), *FAST, "--seed", "1", "--force"]) == 0
+    capsys.readouterr()

@@ -62,7 +62,7 @@ def _stats(errors: list[np.ndarray]) -> dict:
 def run_case(name: str, flashes: int) -> dict:
     from studio.reconstruct.evaluate import disparity_errors, mesh_depth_errors, truth_view
     from studio.reconstruct.pipeline import ReconstructParams, Reconstructor
-    from studio.reconstruct.sources import TruthSource
+    from studio.reconstruct.truth_source import TruthSource
     from studio.reconstruct.stereo import StereoParams
 
     folder, take, images, role = CASES[name]
@@ -120,7 +120,7 @@ def run_speed(repeats: int = 3) -> dict:
     SGBM through the same pipeline, the images already in memory (so decoding is not timed), the
     best of ``repeats`` after a warm-up flash; with the load average, since the machine is shared."""
     from studio.reconstruct.pipeline import ReconstructParams, Reconstructor
-    from studio.reconstruct.sources import TruthSource
+    from studio.reconstruct.truth_source import TruthSource
     from studio.reconstruct.stereo import StereoParams
 
     src = TruthSource(DATA / "stereo-demo", images="reference")

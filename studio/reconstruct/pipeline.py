@@ -8,7 +8,8 @@ surface (:mod:`fusion`) and colour its vertices from the clouds (:mod:`mesh`).
 
 Bad input is named in :attr:`FlashResult.problems` and the rest goes on: a pair without
 geometric calibration (no camera), a black or blown-out frame, a view without the subject, a
-subject leaving a view (its area shrinking: reconstructed, flagged), a pair whose
+subject leaving a view (its area shrinking: reconstructed, flagged), a frame the source cannot
+give (:class:`~studio.reconstruct.sources.SourceError`: a camera not synchronised), a pair whose
 surface disagrees with all the others (left out of the mesh).
 
 :class:`Reconstructor` keeps what carries from flash to flash (rectifications, the priors); it is
@@ -28,7 +29,7 @@ from studio.reconstruct.fusion import RangeImage, extract_surface, fuse
 from studio.reconstruct.merge import AGREEMENT_THRESHOLD_MM, Agreement, cross_check
 from studio.reconstruct.mesh import FlashMesh, attach_attributes, mesh_quality
 from studio.reconstruct.rectify import Rectification, rectify_pair, working_centre
-from studio.reconstruct.sources import FlashSource
+from studio.reconstruct.sources import FlashSource, SourceError
 from studio.reconstruct.stereo import Disparity, StereoParams, match_pair
 from studio.reconstruct.subject import luminance, subject_mask
 from studio.reconstruct.triangulate import disparity_to_cloud
@@ -158,8 +159,13 @@ class Reconstructor:
         pair: StereoPair = self.pairs[k]
         rect = self.rects[k]
         p = self.params
-        left = rect.remap(self.source.image(take, flash, pair.left.id), "left")
-        right = rect.remap(self.source.image(take, flash, pair.right.id), "right")
+        try:
+            left = rect.remap(self.source.image(take, flash, pair.left.id), "left")
+            right = rect.remap(self.source.image(take, flash, pair.right.id), "right")
+        except SourceError as exc:  # a frame that cannot be read: name it, skip the pair
+            self._prior.pop(k, None)
+            return PairResult(k, None, DualColourCloud.empty(), time.perf_counter() - t0,
+                              [f"pair {k}: {exc}"], True), None
         vl, vr = rect.valid("left"), rect.valid("right")
         left = np.maximum(left, 0.0)
         right = np.maximum(right, 0.0)

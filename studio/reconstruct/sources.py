@@ -3,26 +3,33 @@
 The pipeline asks a :class:`FlashSource` for the calibrated cameras, the flashes of a take and
 the linear global-shutter image of a flash seen by a camera — nothing else. Two sources exist:
 
-* :class:`TruthSource` — the virtual rig's ground truth: its true cameras, and either its
-  noise-free global-shutter reference images (``images="reference"``: only the reference flash
-  and its neighbours exist) or frames assembled from the session's decoded videos with the true
-  timelines (``images="decoded"``, :mod:`studio.synth.flash_frames`). For development and
-  benchmarks, before synchronisation and geometric calibration existed.
-* the session's own synchronisation and geometric calibration (``studio.sync.FlashReader``,
-  ``studio.calibration.geometric.load_rig_geometry``) — to come: swapping them in is a new class
-  here with the same three methods.
+* :class:`studio.reconstruct.truth_source.TruthSource` — the virtual rig's ground truth (true
+  cameras, reference or truth-timed frames): development and benchmarks only. It lives in its own
+  module so that nothing on the session path imports the virtual rig (an import contract).
+* :class:`SessionSource` — the real pipeline's: the session's own geometric calibration
+  (:func:`studio.calibration.geometric.load_rig_geometry`, converted in
+  :func:`camera_from_geometry`, the one place a stored calibration becomes a reconstruction
+  :class:`Camera`) and its strobe synchronisation (:class:`studio.sync.FlashReader`: frames
+  assembled from the decoded videos, linearised through each camera's tone curve). It never reads
+  the virtual rig: a virtual session reconstructs through it exactly as a real one does.
+
+A camera whose frame cannot be read (not synchronised for that take, a damaged video) raises
+:class:`SourceError`; the pipeline names it and skips that camera's pair, the rest goes on.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from studio.reconstruct.cameras import Camera
 
-__all__ = ["FlashSource", "TruthSource", "camera_from_virtual"]
+__all__ = ["FlashSource", "SessionSource", "SourceError", "camera_from_geometry"]
+
+
+class SourceError(RuntimeError):
+    """A frame the source cannot give (names the take, flash, camera and what to run)."""
 
 
 class FlashSource(Protocol):
@@ -38,62 +45,92 @@ class FlashSource(Protocol):
         """(H, W, 3) float32 camera-linear RGB of the global-shutter image of a flash."""
 
 
-def camera_from_virtual(cam) -> Camera:
-    """A reconstruction :class:`Camera` of a :class:`studio.synth.cameras.VirtualCamera`."""
-    return Camera(cam.id, np.asarray(cam.K, float), np.asarray(cam.dist, float), np.asarray(cam.R, float),
-                  np.asarray(cam.t, float), (int(cam.width), int(cam.height)), int(cam.pair), cam.side,
-                  cam.filter_name is not None)
+def camera_from_geometry(geo, cam) -> Camera:
+    """A reconstruction :class:`Camera` of a stored calibration.
+
+    ``geo`` is a :class:`studio.calibration.geometric.CameraGeometry` (K, dist, R, t in mm rig →
+    camera, size); ``cam`` the session manifest's camera (:class:`studio.session.manifest.Camera`:
+    pair, side, filter). Both follow the same conventions (docs/interfaces: rig mm, OpenCV axes),
+    so the conversion is a copy; a calibration made for another image size than the camera
+    records is refused, naming the camera.
+    """
+    size = (int(geo.size[0]), int(geo.size[1]))
+    if any(cam.resolution) and tuple(int(x) for x in cam.resolution) != size:
+        raise ValueError(f"camera {cam.id}: its geometric calibration holds for {size[0]}×{size[1]} images but the "
+                         f"camera records {cam.resolution[0]}×{cam.resolution[1]}; re-run the geometric calibration")
+    return Camera(cam.id, geo.K.copy(), geo.dist.copy(), geo.R.copy(), geo.t.copy(), size, int(cam.pair),
+                  cam.side, cam.filter is not None)
 
 
-class TruthSource:
-    """A synthetic session read through its ground truth (see the module docstring).
+class SessionSource:
+    """A session read through its own calibration and synchronisation (module docstring).
 
-    ``root`` is the ``studio synth --out`` folder (``session/`` and ``truth/``).
+    ``session`` a :class:`studio.session.Session` or its folder. Raises ``FileNotFoundError``
+    saying what to run when the session has no geometric calibration of any camera
+    (``studio calibrate geometric``) or no strobe synchronisation (``studio sync``); cameras without
+    a calibration are left out and named by :meth:`cameras` (their pair is skipped).
+    ``tones`` is passed to the :class:`~studio.sync.FlashReader` (tone curves known otherwise).
     """
 
-    def __init__(self, root: str | Path, images: str = "decoded"):
+    def __init__(self, session, *, tones: dict | None = None):
+        from studio.calibration.geometric import load_rig_geometry
         from studio.session import Session
-        from studio.synth.flash_frames import TruthFlashReader
-        from studio.synth.truth import GroundTruth
+        from studio.sync import FlashReader
 
-        if images not in ("decoded", "reference"):
-            raise ValueError(f"images must be 'decoded' or 'reference', got {images!r}")
-        self.root = Path(root)
-        self.truth = GroundTruth(self.root / "truth")
-        self.session = Session.open(self.root / "session", check_files=False)
-        self.images = images
-        self._reader = TruthFlashReader(self.session, self.truth) if images == "decoded" else None
-        self._drop: set[str] = set()
+        self.session = session if isinstance(session, Session) else Session.open(session, check_files=False)
+        root = self.session.root
+        self._geometry = load_rig_geometry(self.session, require_all=False)
+        rig = self.session.manifest.rig.cameras
+        if not self._geometry:
+            raise FileNotFoundError(f"the session {root} has no geometric calibration of any camera; "
+                                    f"run: studio calibrate geometric {root}")
+        self._cams: dict[str, Camera] = {}
+        self._problems: list[str] = []
+        for c in rig:
+            if c.id not in self._geometry:
+                self._problems.append(f"{c.id}: no geometric calibration (run: studio calibrate geometric {root})")
+                continue
+            try:
+                self._cams[c.id] = camera_from_geometry(self._geometry[c.id], c)
+            except ValueError as exc:
+                self._problems.append(str(exc))
+        self._reader = FlashReader(self.session, tones=tones)  # SyncNotFoundError names `studio sync`
+        self.warnings = self._reader.warnings
 
-    def without(self, *camera_ids: str) -> "TruthSource":
-        """The same source with some cameras' geometry withheld (tests of a missing calibration)."""
-        self._drop.update(camera_ids)
-        return self
+    @property
+    def geometry(self) -> dict:
+        """The stored :class:`~studio.calibration.geometric.CameraGeometry` per camera id."""
+        return dict(self._geometry)
 
     def cameras(self) -> tuple[dict[str, Camera], list[str]]:
-        cams = {cid: camera_from_virtual(c) for cid, c in self.truth.cameras.items() if cid not in self._drop}
-        return cams, [f"{cid}: no geometric calibration" for cid in sorted(self._drop)]
+        return dict(self._cams), list(self._problems)
+
+    def takes(self) -> list[str]:
+        """The session's takes that are synchronised (what :meth:`flashes` can be asked about)."""
+        return [t.name for t in self.session.manifest.takes if t.name in self._reader.sync]
 
     def flashes(self, take: str) -> list[int]:
-        if self.images == "reference":
-            ref = self.truth.reference_flash(take)
-            out = [ref]
-            for which, f in (("prev", ref - 1), ("next", ref + 1)):
-                if (self.truth.root / "takes" / take / "reference" / f"{next(iter(self.truth.cameras))}-{which}.exr").exists():
-                    out.append(f)
-            return sorted(out)
+        if take not in self._reader.sync:
+            known = [t.name for t in self.session.manifest.takes]
+            if take not in known:
+                raise KeyError(f"the session has no take {take!r} (takes: {', '.join(known) or 'none'})")
+            raise FileNotFoundError(f"take {take!r} is not synchronised; run: studio sync {self.session.root} "
+                                    f"--recording {take}")
         return self._reader.flashes(take)
 
     def image(self, take: str, flash: int, camera_id: str) -> np.ndarray:
-        if self.images == "decoded":
-            return self._reader.image(take, flash, camera_id).linear
-        ref = self.truth.reference_flash(take)
-        which = {ref: "", ref - 1: "prev", ref + 1: "next"}.get(flash)
-        if which is None:
-            raise KeyError(f"{take}: the truth holds reference images of flashes {ref - 1}–{ref + 1} only")
-        r = self.truth.reference(take, camera_id, which)
-        return np.stack([r["R"], r["G"], r["B"]], axis=-1).astype(np.float32)
+        from studio.sync import SyncError
+
+        try:
+            frame = self._reader.image(take, flash, camera_id)
+        except (SyncError, KeyError) as exc:
+            raise SourceError(f"take {take!r}, flash {flash}, camera {camera_id}: {exc}") from None
+        img = frame.linear
+        cam = self._cams.get(camera_id)
+        if cam is not None and (img.shape[1], img.shape[0]) != cam.size:
+            raise SourceError(f"camera {camera_id}: frames are {img.shape[1]}×{img.shape[0]} but its geometric "
+                              f"calibration holds for {cam.size[0]}×{cam.size[1]}; re-run the geometric calibration")
+        return img
 
     def close(self) -> None:
-        if self._reader is not None:
-            self._reader.close()
+        self._reader.close()

@@ -6,7 +6,14 @@ when cancel is asked (the flashes already written stay; none is half-written: PL
 atomically), and returns a JSON-safe summary — per flash: points per pair, triangles, per-pair
 agreement, seconds and problems — which it also writes as ``summary.json``.
 
-Files: ``<out_dir>/<take>/flash-NNNN.ply`` (:mod:`studio.reconstruct.ply`).
+Files: ``<out_dir>/<take>/flash-NNNN.ply`` (the mesh) and ``flash-NNNN-cloud.ply`` (the pairs'
+dual-colour clouds it was made of), :mod:`studio.reconstruct.ply`.
+
+In a session, :func:`reconstruct_session` reads the session's own calibration and
+synchronisation (:class:`~studio.reconstruct.sources.SessionSource`), writes under
+``reconstruction/`` and records each flash's mesh as a manifest artifact as soon as it is written
+(:mod:`studio.reconstruct.artifacts`: names, kinds, paths; params take, flash, triangles,
+points, agreement) and the take's summary last: a cancelled run keeps the flashes done.
 """
 
 from __future__ import annotations
@@ -14,16 +21,15 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from studio.reconstruct.artifacts import CLOUD_KIND, FOLDER, MESH_KIND, SUMMARY_KIND, cloud_path, flash_path
 from studio.reconstruct.pipeline import ReconstructParams, Reconstructor
-from studio.reconstruct.ply import write_flash_ply
+from studio.reconstruct.ply import write_cloud_ply, write_flash_ply
 from studio.reconstruct.sources import FlashSource
 from studio.session.atomic import write_json_atomic
 
-__all__ = ["reconstruct_take", "flash_path", "parse_flash_range"]
+__all__ = ["reconstruct_take", "reconstruct_session", "flash_path", "cloud_path", "parse_flash_range",
+           "FOLDER", "MESH_KIND", "CLOUD_KIND", "SUMMARY_KIND"]
 
-
-def flash_path(out_dir: str | Path, take: str, flash: int) -> Path:
-    return Path(out_dir) / take / f"flash-{int(flash):04d}.ply"
 
 
 def parse_flash_range(text: str | None, available: list[int]) -> list[int]:
@@ -55,8 +61,11 @@ def parse_flash_range(text: str | None, available: list[int]) -> list[int]:
 
 
 def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, flashes: list[int] | None = None,
-                     params: ReconstructParams | None = None) -> dict:
-    """Reconstruct ``flashes`` (default: all) of ``take`` into ``out_dir`` (see the module docstring)."""
+                     params: ReconstructParams | None = None, on_flash=None) -> dict:
+    """Reconstruct ``flashes`` (default: all) of ``take`` into ``out_dir`` (see the module docstring).
+
+    ``on_flash(entry)`` (optional) is called on the worker thread after each flash's files are
+    written, with its summary entry (``path`` and ``cloud`` the files, or None)."""
     t0 = time.perf_counter()
     available = source.flashes(take)
     chosen = list(available) if flashes is None else [f for f in flashes if f in available]
@@ -80,12 +89,60 @@ def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, f
         res = rc.flash(take, f, cancel=tick)
         path = flash_path(out_dir, take, f)
         path.parent.mkdir(parents=True, exist_ok=True)
+        cloud = res.cloud()
         if res.mesh.n_faces:
             write_flash_ply(path, res.mesh)
-        entry = res.summary() | {"path": str(path) if res.mesh.n_faces else None}
+        if len(cloud):
+            write_cloud_ply(cloud_path(out_dir, take, f), cloud, take=take, flash=f,
+                            meta={"pairs": sorted(int(k) for k in res.pairs)})
+        entry = res.summary() | {"path": str(path) if res.mesh.n_faces else None,
+                                 "cloud": str(cloud_path(out_dir, take, f)) if len(cloud) else None}
         written.append(entry)
+        if on_flash is not None:
+            on_flash(entry)
     summary["seconds"] = time.perf_counter() - t0
     write_json_atomic(Path(out_dir) / take / "summary.json", summary)
     if ctx is not None:
         ctx.progress(1.0, f"{take}: {len(written)} flashes reconstructed")
+    return summary
+
+
+def reconstruct_session(ctx, session, take: str, flashes: list[int] | None = None,
+                        params: ReconstructParams | None = None) -> dict:
+    """Engine step: reconstruct ``flashes`` (default: all) of a session's ``take`` from its own
+    calibration and synchronisation, recording the artifacts (module docstring). ``session`` a
+    :class:`studio.session.Session` or its folder. Returns the take's summary (``session`` added)."""
+    from studio.reconstruct.sources import SessionSource
+    from studio.session import Artifact, Session
+
+    s = session if isinstance(session, Session) else Session.open(session, check_files=False)
+    source = SessionSource(s)
+    out_dir = s.path(FOLDER)
+
+    def rel(path: str) -> str:
+        return Path(path).resolve().relative_to(Path(s.root).resolve()).as_posix()
+
+    def record(entry: dict) -> None:
+        f = int(entry["flash"])
+        common = {"take": take, "flash": f}
+        if entry["path"]:
+            s.add_artifact(Artifact(f"mesh-{take}-{f:04d}", MESH_KIND, rel(entry["path"]), step="reconstruct",
+                                    params=common | {"triangles": entry["triangles"], "vertices": entry["vertices"],
+                                                     "points": entry["points"], "agreement_mm": entry["agreement_mm"],
+                                                     "problems": len(entry["problems"])}))
+        if entry["cloud"]:
+            s.add_artifact(Artifact(f"cloud-{take}-{f:04d}", CLOUD_KIND, rel(entry["cloud"]), step="reconstruct",
+                                    params=common | {"points": entry["points"]}))
+
+    try:
+        summary = reconstruct_take(ctx, source, take, out_dir, flashes, params, on_flash=record)
+    finally:
+        source.close()
+    summary["session"] = str(s.root)
+    summary["warnings"] = list(source.warnings)
+    s.add_artifact(Artifact(f"reconstruction-{take}", SUMMARY_KIND, rel(str(Path(out_dir) / take / "summary.json")),
+                            step="reconstruct",
+                            params={"take": take, "flashes": len(summary["flashes"]),
+                                    "triangles": sum(e["triangles"] for e in summary["flashes"]),
+                                    "problems": sum(len(e["problems"]) for e in summary["flashes"])}))
     return summary

@@ -9,7 +9,7 @@ import pytest
 from studio.reconstruct.evaluate import mesh_depth_errors
 from studio.reconstruct.pipeline import ReconstructParams, Reconstructor
 from studio.reconstruct.ply import PlyError, read_flash_ply, write_flash_ply
-from studio.reconstruct.sources import TruthSource
+from studio.reconstruct.truth_source import TruthSource
 from studio.reconstruct.stereo import StereoParams
 
 TAKE = "neutral"

@@ -1,10 +1,12 @@
 """The processing steps of :mod:`studio.app.pipeline`, in dependency order, as they exist today.
 
-    calibrate radiometric (per camera)  →  sync (per recording)
+    calibrate radiometric (per camera)  →  sync (per recording)  →  calibrate geometric (per camera)
+                                                             →  reconstruct (per take)
 
 The radiometric calibration comes first because the synchronisation linearises every frame
-through the camera's calibrated tone curve (:mod:`studio.sync.tone`); geometric calibration,
-reconstruction and the per-flash maps join here as they land. Each node's ``inputs`` are every
+through the camera's calibrated tone curve (:mod:`studio.sync.tone`); the geometric calibration
+reads the board sweeps as assembled flashes (so after sync); the reconstruction reads a take's
+flashes with the calibrated geometry. Tracking, textures and the per-flash maps join as they land. Each node's ``inputs`` are every
 file its step reads for the subject, so a re-filmed chart or an edited rig log re-runs exactly what
 depends on it; its ``version`` changes when the step's code changes what it writes.
 """
@@ -14,7 +16,7 @@ from __future__ import annotations
 from studio.app.pipeline import Node, register_node
 from studio.session.session import Session
 
-__all__ = ["RADIOMETRIC", "SYNC"]
+__all__ = ["RADIOMETRIC", "SYNC", "GEOMETRIC", "RECONSTRUCT"]
 
 
 # -- radiometric calibration, per camera --------------------------------------------------------------
@@ -111,3 +113,106 @@ def _sync_run(ctx, session: Session, recordings: list[str]) -> dict[str, str]:
 SYNC = register_node(Node(
     "sync", "Strobe synchronisation", "recording", "1",
     _sync_subjects, _sync_inputs, _sync_outputs, _sync_run, after=("calibrate radiometric",)))
+
+
+# -- geometric calibration, per camera (one joint solve over the rig) -------------------------------------
+def _board_recordings(session: Session) -> dict[str, dict[str, str]]:
+    from studio.sync.events import recording_videos
+
+    return {r: v for r, v in recording_videos(session).items() if r.startswith("calibration-board")}
+
+
+def _geometric_subjects(session: Session) -> list[str]:
+    filmed = {cam for videos in _board_recordings(session).values() for cam in videos}
+    return [c.id for c in session.manifest.rig.cameras if c.id in filmed]
+
+
+def _geometric_inputs(session: Session, camera: str) -> list[str]:
+    """Every board recording of every camera, and their syncs: the rig is solved jointly, so
+    any camera's board footage moves every camera's pose."""
+    from studio.sync.store import sync_path
+
+    boards = _board_recordings(session)
+    return [p for videos in boards.values() for p in videos.values()] + [sync_path(r) for r in boards]
+
+
+def _geometric_outputs(session: Session, camera: str) -> list[str]:
+    from studio.calibration.geometric.store import geometry_path
+
+    return [geometry_path(camera)]
+
+
+def _geometric_params(session: Session) -> dict:
+    import dataclasses
+
+    from studio.calibration.geometric.pipeline import GeometricOptions
+
+    return {"options": GeometricOptions().to_dict(), "boards": [dataclasses.asdict(b) for b in session.manifest.calibration.boards]}
+
+
+def _geometric_run(ctx, session: Session, cameras: list[str]) -> dict[str, str]:
+    from studio.calibration.errors import CalibrationInputError
+    from studio.calibration.geometric.pipeline import calibrate_session
+
+    try:
+        out = calibrate_session(ctx, session, cameras)
+    except CalibrationInputError as exc:
+        return {c: str(exc) for c in cameras}
+    return {c: e for c, e in out.errors.items() if c in cameras}
+
+
+GEOMETRIC = register_node(Node(
+    "calibrate geometric", "Geometric calibration", "camera", "1",
+    _geometric_subjects, _geometric_inputs, _geometric_outputs, _geometric_run, _geometric_params,
+    after=("sync",)))
+
+
+# -- reconstruction, per take ------------------------------------------------------------------------------
+def _reconstruct_subjects(session: Session) -> list[str]:
+    return [t.name for t in session.manifest.takes if t.videos]
+
+
+def _reconstruct_inputs(session: Session, take: str) -> list[str]:
+    from studio.calibration.geometric.store import geometry_path
+    from studio.calibration.store import calibration_path
+    from studio.sync.store import sync_path
+
+    t = session.manifest.take(take)
+    cams = list(t.videos)
+    return ([v.path for v in t.videos.values()] + [sync_path(take)]
+            + [geometry_path(c) for c in cams] + [calibration_path(c) for c in cams])
+
+
+def _reconstruct_outputs(session: Session, take: str) -> list[str]:
+    from studio.reconstruct.artifacts import FOLDER
+
+    return [f"{FOLDER}/{take}/summary.json"]
+
+
+def _reconstruct_params(session: Session) -> dict:
+    import dataclasses
+
+    from studio.reconstruct.pipeline import ReconstructParams
+
+    return dataclasses.asdict(ReconstructParams())
+
+
+def _reconstruct_run(ctx, session: Session, takes: list[str]) -> dict[str, str]:
+    from studio.reconstruct.steps import reconstruct_session
+
+    failures = {}
+    for k, take in enumerate(takes):
+        try:
+            summary = reconstruct_session(ctx.subrange(k / len(takes), (k + 1) / len(takes)), session, take)
+        except (FileNotFoundError, ValueError) as exc:   # no geometry / sync: the error says what to run
+            failures[take] = str(exc)
+            continue
+        if not any(e["triangles"] for e in summary["flashes"]):
+            failures[take] = "no flash gave a mesh: " + "; ".join(summary.get("warnings", [])[:3])
+    return failures
+
+
+RECONSTRUCT = register_node(Node(
+    "reconstruct", "Reconstruction (meshes per flash)", "take", "1",
+    _reconstruct_subjects, _reconstruct_inputs, _reconstruct_outputs, _reconstruct_run, _reconstruct_params,
+    after=("calibrate geometric",)))

@@ -1,5 +1,5 @@
 """One small virtual shoot shared by the calibration tests (≈ 35 s on two cores): the tiny preset
-with a one-frame neutral take, four frames of each chart recording, twelve flashes of each pair's
+with a three-flash neutral take (`studio run` reconstructs it), four frames of each chart recording, twelve flashes of each pair's
 board sweep and ten of the rig-wide one (the geometric tests), and the full multispectral capture
 of both charts. ``geo_synced`` is a copy with its board recordings synchronised, and
 ``geo_calibrated`` that copy calibrated by ``studio calibrate geometric --json`` (≈ 25 s).
@@ -23,7 +23,7 @@ from studio.synth.presets import PRESETS
 from studio.synth.synthesize import synthesize
 from studio.synth.truth import GroundTruth
 
-TEST_PRESET = replace(PRESETS["tiny"], frames=1, chart_frames=4, board_frames=12, rig_board_frames=10)
+TEST_PRESET = replace(PRESETS["tiny"], frames=3, chart_frames=4, board_frames=12, rig_board_frames=10)
 CAMERAS = tuple(f"cam{i}" for i in range(1, 9))
 
 

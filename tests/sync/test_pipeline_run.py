@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from studio.app import pipeline
+from studio.app import pipeline, pipeline_steps  # noqa: F401 (registers the real steps)
 from studio.cli import main
 
 
@@ -32,21 +32,21 @@ def _cli_json(*argv) -> tuple[int, dict]:
 def test_run_does_everything_once_then_nothing_and_redoes_only_what_is_missing(shoot, tmp_path):
     root = tmp_path / "session"
     shutil.copytree(shoot.session, root)
-    code, out = _cli_json("status", str(root))
+    code, out = _cli_json("status", str(root), "--until", "sync")
     assert code == 1 and {s["state"] for s in out["steps"]} == {"missing"}
-    code, out = _cli_json("run", str(root), "--quiet")
+    code, out = _cli_json("run", str(root), "--quiet", "--until", "sync")
     assert code == 0, out["failed"]
     steps = {s["step"] for s in out["steps"]}
     assert steps == {"calibrate radiometric", "sync"} and all(s["state"] == "done" for s in out["steps"])
     assert len(out["ran"]) == len(out["steps"]) and out["skipped"] == 0
     # an unchanged session: nothing to do
-    code, again = _cli_json("run", str(root), "--quiet")
+    code, again = _cli_json("run", str(root), "--quiet", "--until", "sync")
     assert code == 0 and again["ran"] == [] and again["skipped"] == len(out["steps"])
     # a lost output is redone, and only it
     (root / "sync" / "neutral.json").unlink()
-    code, st = _cli_json("status", str(root))
+    code, st = _cli_json("status", str(root), "--until", "sync")
     assert [(s["step"], s["subject"]) for s in st["steps"] if s["state"] != "done"] == [("sync", "neutral")]
-    code, redo = _cli_json("run", str(root), "--quiet")
+    code, redo = _cli_json("run", str(root), "--quiet", "--until", "sync")
     assert code == 0 and redo["ran"] == [["sync", "neutral"]]
 
 
@@ -54,7 +54,7 @@ def test_killed_mid_run_it_resumes_without_redoing_finished_steps(shoot, tmp_pat
     root = tmp_path / "session"
     shutil.copytree(shoot.session, root)
     ledger = root / pipeline.LEDGER
-    proc = subprocess.Popen([sys.executable, "-m", "studio", "run", str(root), "--quiet"],
+    proc = subprocess.Popen([sys.executable, "-m", "studio", "run", str(root), "--quiet", "--until", "sync"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:   # kill -9 once the first step is recorded (the sync is then running, or about to)
         while proc.poll() is None:
@@ -73,10 +73,10 @@ def test_killed_mid_run_it_resumes_without_redoing_finished_steps(shoot, tmp_pat
     finally:
         if proc.poll() is None:
             proc.kill()
-    states = {(s.step, s.subject): s.state for s in pipeline.status(root)}
+    states = {(s.step, s.subject): s.state for s in pipeline.status(root, "sync")}
     assert all(v == "done" for (step, _), v in states.items() if step == "calibrate radiometric")
     assert set(states.values()) <= {"done", "missing", "stale"}   # never "running"
-    report = pipeline.run(None, root)
+    report = pipeline.run(None, root, until="sync")
     assert not report.failed and all(step == "sync" for step, _ in report.ran)
     assert all(s.state == "done" for s in report.final)
 

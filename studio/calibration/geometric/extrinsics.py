@@ -44,6 +44,10 @@ __all__ = ["ExtrinsicsResult", "PairLinkError", "calibrate_rig", "project", "rig
 
 #: common views two cameras need for their relative pose to count as a link
 MIN_COMMON_VIEWS = 3
+#: corners a view must share between two cameras to enter their stereo calibration: OpenCV 5's
+#: stereoCalibrate starts each view's pose by a DLT that needs ≥ 6 points (it raised on a view
+#: with 5 in `studio run` on a tiny virtual shoot)
+MIN_COMMON_CORNERS = 6
 _TERM = {"k1": 0, "k2": 1, "p1": 2, "p2": 3, "k3": 4}
 #: Huber loss scale (px): residuals beyond it count linearly
 HUBER_PX = 1.0
@@ -128,11 +132,11 @@ def _common(da: BoardDetection, db: BoardDetection):
 
 
 def _stereo(dets_a, dets_b, intr_a, intr_b, size):
-    """x_b = R·x_a + T from the views both saw (≥ 4 common corners each)."""
+    """x_b = R·x_a + T from the views both saw (≥ MIN_COMMON_CORNERS common corners each)."""
     obj, pa, pb = [], [], []
     for da, db in zip(dets_a, dets_b):
         _, o, a, b = _common(da, db)
-        if len(o) >= 4:
+        if len(o) >= MIN_COMMON_CORNERS:
             obj.append(o.astype(np.float32))
             pa.append(a.astype(np.float32).reshape(-1, 1, 2))
             pb.append(b.astype(np.float32).reshape(-1, 1, 2))

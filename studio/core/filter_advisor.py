@@ -162,29 +162,59 @@ def rank_filters(clear_response, illuminant, filters: dict[str, np.ndarray],
     return scores, reference
 
 
+def _reduced_fisher(model: SixPrimaryModel, params: dict, noise: float, channel_noise_scale,
+                    diffuse: float, specular: float) -> np.ndarray:
+    """Per-texel Fisher information of (Cm, Ch) (N, 2, 2) with w_d and w_s free (eliminated by
+    the Schur complement), six channels, relative noise ``noise`` (as :func:`hemoglobin_crb`)."""
+    params = {**model.skin_params, **{k: np.asarray(v, float) for k, v in params.items() if k != "surface"}}
+    refl, jac = model.skin.reflectance_and_jacobian(**params)
+    im, ih = PARAM_NAMES.index("melanin"), PARAM_NAMES.index("hemoglobin")
+    proj = model.projection
+    d_wd = refl @ proj
+    cols = [diffuse * jac[..., im] @ proj, diffuse * jac[..., ih] @ proj, d_wd, np.ones_like(d_wd)]
+    scale = np.ones(6) if channel_noise_scale is None else np.asarray(channel_noise_scale, float)
+    sigma = float(noise) * (diffuse * d_wd + specular) * scale[None, :]
+    j = np.stack(cols, axis=-1) / sigma[..., None]  # (N, 6, 4)
+    f = np.einsum("ncp,ncq->npq", j, j)
+    with np.errstate(all="ignore"):
+        return f[:, :2, :2] - f[:, :2, 2:] @ np.linalg.pinv(f[:, 2:, 2:]) @ f[:, 2:, :2]
+
+
 def predicted_roi_error(model: SixPrimaryModel, skin_params: dict[str, np.ndarray] | None = None, *,
                         texels: int = 25, noise: float = 0.005, change: float = 0.5,
                         specular: float = 0.1, diffuse: float = 0.85, channel_noise_scale=None,
                         mismatch_floor: float | None = None) -> float:
     """The median relative error |k̂ − k|/k a user will see tracking a blood change k on an ROI of
-    ``texels`` texels with the joint temporal estimator (:mod:`studio.core.roi_estimate`).
+    ``texels`` texels with the joint ROI estimator (:mod:`studio.core.roi_estimate`).
 
-    Statistical part: the temporal Cramér-Rao bound per texel before and after the change
-    (σ₀, σ₁ relative to Ch, :func:`hemoglobin_crb`), which the joint estimate averages down,
-    σ_k = (1 + k)·√(σ₀² + σ₁²)/√N; plus the model-mismatch floor (a fraction of k, the one
-    calibrated on real skin) in quadrature; the median of |N(0, σ)| is 0.6745σ, taken over the skin
-    samples (default: :func:`default_skin_samples`). ``specular`` and ``diffuse`` are the
-    protocol's mean weights (specular 0-0.2, shading 0.7-1.0).
+    Statistical part: the Cramér-Rao bound of the joint problem itself — one melanin shared by
+    both frames, one hemoglobin per frame, per-texel w_d and w_s — so the melanin's own
+    uncertainty (large with filters that duplicate the clear channels) is counted, not assumed
+    known: per frame the reduced per-texel Fisher matrix of (Cm, Ch) (:func:`_reduced_fisher`),
+    ×N texels, frames joined through the shared Cm, σ_k by the delta method on k = Ch₁/Ch₀ − 1.
+    Plus the model-mismatch floor (a fraction of k, calibrated on real skin) in quadrature; the
+    median of |N(0, σ)| is 0.6745σ, taken over the skin samples (default:
+    :func:`default_skin_samples`). ``specular``, ``diffuse``: the protocol's mean weights.
     """
     from studio.core.roi_estimate import MISMATCH_FLOOR
 
     floor = MISMATCH_FLOOR if mismatch_floor is None else float(mismatch_floor)
     samples = dict(skin_params or default_skin_samples())
-    after = dict(samples, hemoglobin=np.asarray(samples["hemoglobin"], float) * (1.0 + change))
-    kw = dict(noise=noise, channel_noise_scale=channel_noise_scale, diffuse=diffuse, specular=specular,
-              unknowns="temporal")
-    s0 = hemoglobin_crb(model, samples, **kw)
-    s1 = hemoglobin_crb(model, after, **kw)
-    stat = (1.0 + change) * np.sqrt(s0 ** 2 + s1 ** 2) / np.sqrt(max(int(texels), 1))
+    hb = np.asarray(samples["hemoglobin"], float)
+    after = dict(samples, hemoglobin=hb * (1.0 + change))
+    f0 = _reduced_fisher(model, samples, noise, channel_noise_scale, diffuse, specular)
+    f1 = _reduced_fisher(model, after, noise, channel_noise_scale, diffuse, specular)
+    n = hb.size
+    joint = np.zeros((n, 3, 3))  # (Cm, Ch0, Ch1)
+    joint[:, 0, 0] = f0[:, 0, 0] + f1[:, 0, 0]
+    joint[:, 0, 1] = joint[:, 1, 0] = f0[:, 0, 1]
+    joint[:, 0, 2] = joint[:, 2, 0] = f1[:, 0, 1]
+    joint[:, 1, 1] = f0[:, 1, 1]
+    joint[:, 2, 2] = f1[:, 1, 1]
+    joint *= max(int(texels), 1)
+    g = np.stack([np.zeros(n), -(1.0 + change) / hb, 1.0 / hb], axis=1)  # ∂k/∂(Cm, Ch0, Ch1)
+    with np.errstate(all="ignore"):
+        var = np.einsum("np,npq,nq->n", g, np.linalg.pinv(joint), g)
+    stat = np.sqrt(np.where(var > 0, var, np.inf))
     total = np.sqrt(stat ** 2 + (floor * change) ** 2)
     return float(0.6745 * np.median(total) / abs(change))

@@ -71,7 +71,7 @@ def test_joint_roi_error_falls_toward_the_noise_free_floor_on_held_out_real_spec
     specular 0-0.2, at two noise levels the joint estimate's distance from its noise-free result
     falls 25 → 100 → 400 texels, and at 100 texels it beats the mean of per-texel solutions."""
     spectra = xiao_spectra[1::2][::60]
-    keys = ("temporal_joint", "shared_joint")
+    keys = ("temporal_joint",)  # the inspector's estimator (shared melanin: the time-curve tests)
     excess = {}
     for roi in (25, 100, 400):
         for seed in (0, 1):  # two draws pooled: a median over few spectra is itself noisy

@@ -60,13 +60,15 @@ def run_rank(args) -> int:
         print()
         return 0
     key = "change error (real skin)" if spectra is not None else ""
-    print(f"{'rank':>4}  {'filter':<20} {'σ(Ch)/Ch six':>13} {'temporal':>9} {'light':>6}  {key}")
+    print(f"{'rank':>4}  {'filter':<20} {'σ(Ch)/Ch six':>13} {'temporal':>9} {'light':>6} {'ROI 25':>7}  {key}")
     for s in scores:
         extra = f"{s.change_error:.3f}" if s.change_error is not None else ""
         flag = "  too dark for stereo" if s.too_dark else ""
         print(f"{s.rank:>4}  {s.name:<20} {s.hb_error_six:>13.3f} {s.hb_error_temporal:>9.3f} "
-              f"{s.transmittance:>6.2f}  {extra}{flag}")
+              f"{s.transmittance:>6.2f} {s.roi_error_25:>7.3f}  {extra}{flag}")
     print(f"\nreference: RGB only with no specular {reference['three_rgb_no_specular']:.3f}; "
           f"six channels without a filter: {reference['six_without_filter']} (specular not separable)")
-    print(f"noise {args.noise:.1%} of the pixel value per channel; 'light' = filtered-camera throughput")
+    print(f"noise {args.noise:.1%} of the pixel value per channel; 'light' = filtered-camera throughput; "
+          "'ROI 25' = predicted median error of a +50 % blood change on a 25-texel ROI (joint estimate: "
+          "bound + model-mismatch floor; the floor varies by filter — measure with --skin)")
     return 0

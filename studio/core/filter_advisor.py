@@ -49,6 +49,9 @@ class FilterScore:
     too_dark: bool
     change_error: float | None = None  # semi-synthetic median |k̂ − k|/k on real spectra, if given
     rank: int = 0
+    #: predicted median |k̂ − k|/k of a +50 % blood change on a 25-texel ROI with the joint
+    #: estimator (:func:`predicted_roi_error`: bound averaged over the ROI + mismatch floor)
+    roi_error_25: float | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -146,8 +149,10 @@ def rank_filters(clear_response, illuminant, filters: dict[str, np.ndarray],
 
             full = SixPrimaryModel(clear, clear * t[:, None], light, skin, name=name)
             change = track_blood_change(spectra, full, 0.5, roi=9, noise=noise, fit=fit).median_error["temporal"]
+        roi25 = predicted_roi_error(model, samples, texels=25, noise=noise, channel_noise_scale=scale)
         scores.append(FilterScore(name, float(np.median(e6)), float(np.median(et)), float(ct.mean()),
-                                  tuple(float(x) for x in ct), bool(ct.mean() < min_transmittance), change))
+                                  tuple(float(x) for x in ct), bool(ct.mean() < min_transmittance), change,
+                                  roi_error_25=roi25))
         if progress is not None:
             progress(len(scores) / len(filters), f"scored {name}")
     if fit is not None:

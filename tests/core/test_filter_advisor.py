@@ -26,6 +26,8 @@ def test_ranking_is_sorted_and_flags_dark_filters(ranking):
     assert all(s.hb_error_temporal < s.hb_error_six for s in scores)
     # duplicating the clear camera gives no information on the specular term
     assert reference["six_without_filter"] == np.inf
+    # the predicted 25-texel ROI error sits above the mismatch floor's median, finite for usable filters
+    assert all(0.1 < s.roi_error_25 < 1.0 for s in usable)
     print("\n" + "\n".join(f"{s.rank:2d} {s.name:18s} six {s.hb_error_six:.3f} temporal {s.hb_error_temporal:.3f} "
                            f"T {s.transmittance:.2f}" for s in scores))
 

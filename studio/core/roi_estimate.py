@@ -245,11 +245,10 @@ def solve_roi(frames, model: SixPrimaryModel, *, mode: str = "six", melanin: flo
         raise ValueError(f"ROI mode must be 'six' or 'three' (temporal: give melanin), got {mode!r}")
     if isinstance(frames, RoiPixels):
         frames = [frames]
-    elif isinstance(frames, np.ndarray) or (isinstance(frames, (list, tuple)) and frames
-                                            and not isinstance(frames[0], RoiPixels)):
-        arr = np.asarray(frames, dtype=float)
-        frames = [roi_pixels(arr)] if arr.ndim == 2 else [roi_pixels(a) for a in arr]
-    frames = list(frames)
+    elif isinstance(frames, np.ndarray):
+        frames = [roi_pixels(frames)] if frames.ndim == 2 else [roi_pixels(a) for a in frames]
+    # a sequence may mix RoiPixels and texel arrays of different sizes (one per frame)
+    frames = [f if isinstance(f, RoiPixels) else roi_pixels(f) for f in frames]
     if not frames:
         raise ValueError("solve_roi needs at least one frame")
     empty = [i for i, f in enumerate(frames) if f.texels == 0]

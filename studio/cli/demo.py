@@ -74,7 +74,9 @@ def run_demo(args) -> int:
             raise CliError(str(exc)) from None
     session = folder / "session"
     summary = _summary(folder, made)
+    summary["pipeline"] = _run_pipeline(session, args.quiet)
     summary["calibration"] = _calibrate(session, args.quiet)
+    summary["reconstruction"] = _reconstruct(session, args.mesh_flashes, args.quiet)
     if args.headless:
         if args.json:
             json.dump(summary, sys.stdout, indent=2)
@@ -85,6 +87,10 @@ def run_demo(args) -> int:
                   f"{summary['resolution']})")
             print(f"radiometric calibration ({session / 'calibration' / 'radiometric'}):")
             print(summary["calibration"]["table"])
+            print(f"\nsteps (studio status {session}):")
+            print(summary["pipeline"]["table"])
+            rec = summary["reconstruction"]
+            print(f"\nreconstruction: {rec['text']}")
             print(_next_steps(session, summary))
         return 0
     from studio.cli.gui import open_gui
@@ -108,7 +114,11 @@ def _next_steps(session: Path, summary: dict) -> str:
               f"  the capture session    {session}   (videos of every camera, rig log, calibration captures)",
               f"  its ground truth       {summary['truth']}",
               f"  radiometric calibration {session / 'calibration' / 'radiometric'}   (one JSON per camera)",
+              f"  synchronisation        {session / 'sync'}   (one JSON per recording)",
+              f"  geometric calibration  {session / 'calibration' / 'geometric'}   (one JSON per camera: K, dist, R, t in mm)",
+              f"  meshes                 {session / 'reconstruction'}   (PLY per flash, rig frame, mm)",
               "Next:",
+              f"  studio run {session}                     # every remaining step (all flashes of all takes: long)",
               f"  studio calibrate review {session} cam1 --accept --reviewer NAME      # a supervisor's decision",
               "  studio chromophores --sample --mode delta --out maps/               # hemoglobin maps, built-in face",
               f"  studio demo                                                          # the studio on this session (needs a display)"]
@@ -125,6 +135,45 @@ def open_in_window(window, session: Path) -> None:
     else:
         window.statusBar().showMessage(f"Demo session: {session}")
     window.setWindowTitle(f"{window.windowTitle()} — demo")
+
+
+def _run_pipeline(session: Path, quiet: bool) -> dict:
+    """`studio run --until "calibrate geometric"` on the demo session: radiometric calibration,
+    sync of every recording, geometric calibration — each done once and reused while unchanged."""
+    from studio.app import pipeline, pipeline_steps  # noqa: F401 (registers the steps)
+    from studio.cli.progress import run_with_progress
+    from studio.cli.run import _json_rows, _table
+
+    report = run_with_progress(pipeline.run, session, until="calibrate geometric", desc="demo: steps", quiet=quiet)
+    return {"steps": _json_rows(report.final), "table": _table(report.final),
+            "failed": {f"{s} {j}": e for (s, j), e in report.failed.items()}}
+
+
+def _reconstruct(session: Path, flashes: int, quiet: bool) -> dict:
+    """Meshes of the first ``flashes`` flashes of the first take (the whole take is `studio run`'s)."""
+    from studio.calibration.geometric import load_rig_geometry
+    from studio.cli.progress import run_with_progress
+    from studio.reconstruct.steps import reconstruct_session
+    from studio.session import Session
+
+    s = Session.open(session, check_files=False)
+    if flashes <= 0 or not s.manifest.takes:
+        return {"flashes": [], "text": "not asked for"}
+    try:
+        load_rig_geometry(s)
+    except (FileNotFoundError, ValueError) as exc:
+        return {"flashes": [], "text": f"skipped: {str(exc).splitlines()[0]}"}
+    take = s.manifest.takes[0].name
+    try:
+        out = run_with_progress(reconstruct_session, s, take, list(range(flashes)), desc=f"demo: meshes of {take}",
+                                quiet=quiet)
+    except (FileNotFoundError, ValueError) as exc:
+        return {"flashes": [], "text": f"skipped: {str(exc).splitlines()[0]}"}
+    rows = [{k: e.get(k) for k in ("flash", "triangles", "agreement_mm", "problems")} for e in out["flashes"]]
+    text = "; ".join(f"{take} flash {r['flash']}: " + (f"{r['triangles']:,} triangles" if r["triangles"] else
+                                                        f"no mesh ({(r['problems'] or ['?'])[-1]})")
+                     for r in rows) or "no flash"
+    return {"take": take, "flashes": rows, "text": text}
 
 
 def _calibrate(session: Path, quiet: bool) -> dict:
@@ -179,6 +228,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, help="frames per take (default: the preset's)")
     p.add_argument("--fresh", action="store_true", help="re-render the demo session even if one exists")
+    p.add_argument("--mesh-flashes", type=int, default=3, metavar="N",
+                   help="reconstruct the first N flashes of the first take (default 3; 0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="with --headless: print the summary as JSON")
     p.set_defaults(func=run_demo)

@@ -31,15 +31,27 @@ def test_job_runs_off_the_calling_thread_and_reports_progress():
     assert seen[-1][1] == "item 50/50"
 
 
-def test_cancel_stops_a_running_job_promptly():
+def test_cancel_stops_a_running_job_at_its_next_checkpoint():
+    """Cancellation is observed by the running job (at its next progress call), not waited out:
+    asserted by what the job did, not by a wall-clock limit (a loaded machine stretches those)."""
     engine = Engine()
-    job = engine.submit(_count, 100000, 0.001)
-    time.sleep(0.05)
-    t0 = time.monotonic()
+    running, items = threading.Event(), []
+
+    def endless(ctx):
+        while True:   # only a cancel ends it
+            items.append(1)
+            running.set()
+            ctx.progress(0.5, f"item {len(items)}")
+            time.sleep(0.001)
+
+    job = engine.submit(endless)
+    assert running.wait(30)
     job.cancel()
-    assert job.wait(2.0)
-    assert time.monotonic() - t0 < 0.5
+    assert job.wait(30)                      # a hang guard, not a speed limit
+    seen = len(items)
     assert job.state is JobState.CANCELLED
+    time.sleep(0.05)
+    assert len(items) == seen                # it stopped: nothing ran after the cancel was seen
     with pytest.raises(Cancelled):
         job.result()
     engine.shutdown()

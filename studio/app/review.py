@@ -67,6 +67,7 @@ class ReviewModel:
         self.wanted: dict[str, set[str]] = {}    # camera → patches the supervisor wants excluded
         self.resolving: str | None = None        # camera whose re-solve runs
         self.queued: set[str] = set()            # cameras whose exclusions changed meanwhile
+        self.plots: dict = {}                    # camera → studio.app.review_plots.CameraPlots of its fit
 
     # -- loading -----------------------------------------------------------------------------
     def load(self, loaded) -> None:
@@ -74,6 +75,7 @@ class ReviewModel:
         self.root, self.session = loaded.root, loaded.session
         self.cals, self.errors = dict(loaded.cals), dict(loaded.errors)
         self.wanted = {cam: set(cal.excluded) for cam, cal in self.cals.items()}
+        self.plots = dict(getattr(loaded, "plots", {}) or {})
         self.queued.clear()
         self.resolving = None
         self.thresholds = loaded.thresholds
@@ -155,12 +157,17 @@ class ReviewModel:
         self.resolving = camera
         return sorted(self.wanted.get(camera, set()))
 
-    def resolve_ended(self, cal: CameraCalibration | None = None) -> str | None:
-        """A re-solve ended (``cal``: its stored result; None: failed or cancelled). Returns the
-        next queued camera whose exclusions still differ from its stored fit, if any."""
+    def resolve_ended(self, cal: CameraCalibration | None = None, plots=None) -> str | None:
+        """A re-solve ended (``cal``: its stored result, ``plots`` its plots' arrays; None: failed
+        or cancelled). Returns the next queued camera whose exclusions still differ from its
+        stored fit, if any."""
         self.resolving = None
         if cal is not None:
             self.cals[cal.camera] = cal
+            if plots is not None:
+                self.plots[cal.camera] = plots
+            else:
+                self.plots.pop(cal.camera, None)
             self._grade([cal.camera])
             self.camera_changed.emit(cal.camera)
         while self.queued:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from studio.app.review_plots import CameraPlots, camera_plots
 from studio.calibration import store
 from studio.calibration.result import CameraCalibration, Review, Thresholds
 
@@ -38,6 +39,15 @@ class LoadedSession:
     threshold_error: str = ""
     corners: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     corner_error: str = ""
+    plots: dict[str, CameraPlots] = field(default_factory=dict)   # camera → its plots' arrays
+
+
+@dataclass
+class ResolvedCamera:
+    """A re-solve's stored calibration and its plots' arrays."""
+
+    cal: CameraCalibration
+    plots: CameraPlots
 
 
 def load_session(ctx, path: str | Path) -> LoadedSession:
@@ -73,10 +83,12 @@ def load_session(ctx, path: str | Path) -> LoadedSession:
 
     for name in {c.chart for c in session.manifest.calibration.charts} & set(CHART_NAMES):
         chart(name)
+    ctx.progress(0.95, "preparing the plots")
+    out.plots = {cam: camera_plots(cal) for cam, cal in cals.items()}   # here, not on the GUI thread
     return out
 
 
-def resolve_camera(ctx, root: Path, cal: CameraCalibration, excluded: list[str], solver: Solver) -> CameraCalibration:
+def resolve_camera(ctx, root: Path, cal: CameraCalibration, excluded: list[str], solver: Solver) -> ResolvedCamera:
     """Re-fit ``cal`` without ``excluded`` and store it. The previous decision no longer applies
     to the new fit, so the review goes back to pending (with a note of what it was)."""
     ctx.progress(0.05, f"re-solving {cal.camera} without {len(excluded)} patch{'es' * (len(excluded) != 1)}")
@@ -88,8 +100,8 @@ def resolve_camera(ctx, root: Path, cal: CameraCalibration, excluded: list[str],
             + (f" by {old.reviewer}" if old.reviewer else ""))
     new.review = Review("pending", "", "", note)
     store.save_calibration(root, new)
-    ctx.progress(1.0, "saved")
-    return new
+    ctx.progress(0.95, "preparing the plots")
+    return ResolvedCamera(new, camera_plots(new))
 
 
 def save_review(ctx, root: Path, camera: str, status: str, reviewer: str, note: str) -> CameraCalibration:
@@ -118,9 +130,23 @@ def read_chart_frame(ctx, path: Path) -> np.ndarray:
         return reader.read(len(reader) // 2)
 
 
-def write_report(ctx, path: Path, text: str) -> Path:
-    """Write the report's HTML atomically (a half-written report never replaces a good one)."""
+def png_bytes(rgb: np.ndarray) -> bytes:
+    """(H, W, 3) uint8 RGB → PNG file bytes (OpenCV; off the GUI thread)."""
+    import cv2
+
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(np.asarray(rgb, np.uint8)[..., ::-1]))
+    if not ok:
+        raise ValueError("could not encode a plot as PNG")
+    return data.tobytes()
+
+
+def write_report(ctx, path: Path, text: str | Callable[[], str]) -> Path:
+    """Write the report's HTML atomically (a half-written report never replaces a good one).
+    ``text`` may be a function making it (its plots encoded here, in the engine)."""
     from studio.session.atomic import write_text_atomic
 
-    ctx.progress(0.5, f"writing {Path(path).name}")
+    if callable(text):
+        ctx.progress(0.2, f"encoding {Path(path).name}'s plots")
+        text = text()
+    ctx.progress(0.8, f"writing {Path(path).name}")
     return write_text_atomic(path, text)

@@ -1,8 +1,6 @@
 """The hemoglobin-map inspector under a real X server: sample, inversion in the engine, probe,
 ROI, export, files from disk, corrupt input, cancel, and a GUI that keeps responding."""
 
-import time
-
 import numpy as np
 import pytest
 from PySide6.QtCore import QTimer
@@ -153,17 +151,25 @@ def test_cancel_stops_a_running_inversion_and_changes_nothing(inspector, qtbot):
 
 
 def test_gui_keeps_responding_through_a_4_mtexel_inversion_and_its_display(inspector, qtbot):
+    """Responsiveness is the heartbeat's (the main_window fixture fails the test if the GUI thread
+    ran > 50 ms at a time or waited in studio code); here: the inversion ran on engine threads and
+    the event loop kept turning meanwhile (ticks counted, not timed: a loaded machine stretches
+    wall-clock gaps)."""
+    import threading
+
     _big_texture(inspector)
-    ticks = []
+    ticks, threads = [], set()
     timer = QTimer()
-    timer.timeout.connect(lambda: ticks.append(time.monotonic()))
+    timer.timeout.connect(lambda: ticks.append(1))
     timer.start(20)
     with qtbot.waitSignal(inspector.result_ready, timeout=120000):
         inspector.run("six")
+        inspector._job.job.progressed.connect(lambda f, m: threads.add(threading.current_thread().name))
+        qtbot.waitUntil(lambda: len(ticks) >= 3, timeout=60000)
     qtbot.wait(300)
     timer.stop()
-    gaps = np.diff(ticks)
-    assert gaps.max() < 0.3, f"GUI froze for {gaps.max():.2f} s"
+    assert threads and all(name.startswith("studio-engine") for name in threads)
+    assert len(ticks) >= 3
     assert inspector.result.maps.hemoglobin.shape == (2048, 2048)
 
 

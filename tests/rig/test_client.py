@@ -170,17 +170,28 @@ def test_unplug_mid_take_fails_clearly_and_recovers_with_the_real_state(sim_name
             i += 1
             time.sleep(0.002)
 
+    def until(what, timeout=30.0):   # a hang guard, not a speed limit: waits for events, not for time
+        deadline = time.monotonic() + timeout
+        while not what():
+            assert time.monotonic() < deadline, "the rig client never got there"
+            time.sleep(0.005)
+
+    def failed():
+        return [f for f in list(futures) if f.done() and isinstance(f.exception(), RigDisconnected)]
+
     t = threading.Thread(target=hammer)
     t.start()
-    time.sleep(0.1)
+    # commands in flight on both sides of the unplug, however loaded the machine: some answered
+    # before it, then the rig gone until some of those sent meanwhile have failed
+    until(lambda: sum(1 for f in list(futures) if f.done() and f.exception() is None) >= 3)
     dev.unplug()
-    time.sleep(0.3)
-    assert client.state in (RigState.FAULT, RigState.CONNECTING)
+    until(lambda: client.state in (RigState.FAULT, RigState.CONNECTING))
+    until(lambda: len(failed()) >= 1)
     dev.plug()
-    assert client.wait_ready(3)
+    assert client.wait_ready(30)
     stop.set()
     t.join()
-    wait(futures, timeout=5)
+    wait(futures, timeout=30)
     outcomes = Counter()
     for f in futures:
         exc = f.exception()

@@ -421,9 +421,10 @@ def test_client_round_trip_and_take_on_the_real_firmware(run_firmware, tmp_path)
         f"PING via RigClient over the pty: median {median:.2f} ms, p95 {p95:.2f} ms, "
         f"max {worst:.2f} ms (200 pings)")
     # the ≤ 10 ms target is a measured figure (printed above, reported in the README), not a
-    # test: on a loaded 2-core machine the scheduler alone adds tens of ms to a p95. The test
-    # holds a loose bound that only a broken link (a timeout, a resend loop) would cross.
-    assert median <= 100, f"round trip median {median:.1f} ms: is the link resending?"
+    # test: on a loaded 2-core machine the scheduler alone adds tens of ms to a p95. What a
+    # broken link would show is asserted instead: every ping answered (a resend after a late
+    # reply is the protocol working, so it is allowed), and not one garbled line on the link
+    assert len(rtts) == 200 and client.stats["replies"] >= 200 and client.stats["bad_lines"] == 0, client.stats
     log = read_rig_log(tmp_path)
     assert any(r["kind"] == "take" and r["action"] == "start" for r in log)
     ons = [r for r in log if r["kind"] == "rx" and r.get("name") == "STROBE ON"]

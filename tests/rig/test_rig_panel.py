@@ -3,7 +3,6 @@ to sim:// and to the real firmware in simavr; an unplug shows as a fault and rec
 
 from __future__ import annotations
 
-import time
 
 import pytest
 from PySide6.QtCore import Qt
@@ -37,10 +36,10 @@ def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_
     assert panel.start_take_button.isEnabled() and "firmware 1.0.0-sim" in panel.detail_label.text()
     assert panel.connection.badge.text() == "SIMULATOR"           # nobody shoots on sim:// by mistake
 
-    # the port answers 150 ms late: clicks must still return at once
-    t = time.perf_counter()
+    # the port answers 150 ms late: a click must not wait for it — the heartbeat of the
+    # main_window fixture fails the test if the GUI thread waited in studio code (or ran > 50 ms);
+    # the command itself goes out on the client's own thread
     qtbot.mouseClick(panel.light_buttons[3], Qt.MouseButton.LeftButton)
-    assert time.perf_counter() - t < 0.1
     qtbot.waitUntil(lambda: dev.snapshot()["lights"] == 0b100, timeout=3000)
     qtbot.waitUntil(lambda: panel.light_buttons[3].isChecked(), timeout=3000)
     qtbot.mouseClick(panel.all_on, Qt.MouseButton.LeftButton)

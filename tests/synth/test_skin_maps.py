@@ -1,7 +1,5 @@
 """Procedural skin maps: units, ranges, anatomy, determinism and size independence."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -84,11 +82,7 @@ def test_uv_mm_round_trip():
     np.testing.assert_allclose(mm_to_uv(*uv_to_mm(u, v)), (u, v))
 
 
-def test_fast_enough():
-    make_skin_maps(256, seed=0)
-    t0 = time.perf_counter()
-    make_skin_maps(1024, seed=0)
-    assert time.perf_counter() - t0 < 2.5  # ≈ 0.45 s here; generous for a loaded CI box
+# speed: benchmarks/bench_skin_maps.py (no wall-clock limits in tests)
 
 
 @pytest.mark.parametrize("kwargs, words", [

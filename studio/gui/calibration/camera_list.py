@@ -1,11 +1,17 @@
-"""The camera list: one row per rig camera with its badges and the supervisor's decision."""
+"""The camera list: one row per rig camera with its badges and the supervisor's decision.
+
+A :class:`QTableView` over :class:`CameraModel`, whose cells (text, colours, tool tips) are made
+once per :meth:`CameraList.set_rows`; marking the selected camera changes one column. (As a
+``QTableWidget`` with columns sized to their contents, every ``setItem`` and every font or colour
+set on an item re-measured the table: 70-230 ms of GUI thread per selection or threshold edit.)
+"""
 
 from __future__ import annotations
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import QAbstractTableModel, QModelIndex, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QFont, QPen
 from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QStyle, QStyledItemDelegate, QStyleOptionViewItem,
-                               QTableWidget, QTableWidgetItem)
+                               QTableView)
 
 from studio.calibration.review import CHECKS, CameraChecks
 from studio.gui.calibration.style import badge_colour
@@ -13,6 +19,11 @@ from studio.gui.calibration.style import badge_colour
 REVIEW_COLOURS = {"accepted": "#2e9d57", "rejected": "#d64541", "pending": "#9a9a9a"}
 COLUMNS = ["camera", "rig", "overall", *[CHECKS[k][3] for k in CHECKS], "review"]
 FIRST_CHECK = 3
+BADGE_ROLE = Qt.ItemDataRole.UserRole
+_ROOT = QModelIndex()
+_CENTRE = int(Qt.AlignmentFlag.AlignCenter)
+_WHITE = QBrush(QColor("white"))
+_MARK = QBrush(QColor("#3fd0ff"))
 
 
 class _KeepColoursDelegate(QStyledItemDelegate):
@@ -32,14 +43,93 @@ class _KeepColoursDelegate(QStyledItemDelegate):
             painter.restore()
 
 
-class CameraList(QTableWidget):
+class CameraModel(QAbstractTableModel):
+    """Rows of (camera, rig, badges…, review); each cell a dict of role → value, made once."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.cells: list[list[dict]] = []
+        self.cameras: list[str] = []
+        self.marked: str | None = None
+        self._bold = QFont()
+        self._bold.setBold(True)
+
+    def set_rows(self, rows) -> None:
+        self.beginResetModel()
+        self.cameras = [r[0] for r in rows]
+        self.cells = [self._row(*r) for r in rows]
+        self.endResetModel()
+
+    @staticmethod
+    def _badge(text: str, badge: str, tip: str) -> dict:
+        return {Qt.ItemDataRole.DisplayRole: text, Qt.ItemDataRole.TextAlignmentRole: _CENTRE,
+                Qt.ItemDataRole.BackgroundRole: QBrush(badge_colour(badge)), Qt.ItemDataRole.ForegroundRole: _WHITE,
+                BADGE_ROLE: badge, Qt.ItemDataRole.ToolTipRole: tip}
+
+    def _row(self, cam: str, description: str, checks: CameraChecks | None, review: str) -> list[dict]:
+        short, _, full = description.partition("|")
+        row = [{Qt.ItemDataRole.DisplayRole: cam, Qt.ItemDataRole.ToolTipRole: full or description, BADGE_ROLE: cam},
+               {Qt.ItemDataRole.DisplayRole: short, Qt.ItemDataRole.ToolTipRole: full or short}]
+        if checks is None:
+            row.append(self._badge("none", "none", f"{cam} has no radiometric calibration"))
+            row += [self._badge("—", "none", "") for _ in CHECKS]
+        else:
+            row.append(self._badge(checks.overall.upper(), checks.overall, "worst of the checks"))
+            for key in CHECKS:
+                b = checks.badges.get(key, "none")
+                row.append(self._badge(checks.text(key), b, f"{CHECKS[key][0]}: {b}"))
+        row.append({Qt.ItemDataRole.DisplayRole: review if checks is not None else "",
+                    Qt.ItemDataRole.ForegroundRole: QBrush(QColor(REVIEW_COLOURS.get(review, "#9a9a9a"))),
+                    Qt.ItemDataRole.TextAlignmentRole: _CENTRE})
+        return row
+
+    def mark(self, camera: str | None) -> None:
+        """Show ``camera`` as the one under review (▶, bold, highlighted): one column changes."""
+        if camera == self.marked:
+            return
+        self.marked = camera
+        if self.cameras:
+            self.dataChanged.emit(self.index(0, 0), self.index(len(self.cameras) - 1, 0))
+
+    def rowCount(self, parent=_ROOT) -> int:
+        return 0 if parent.isValid() else len(self.cells)
+
+    def columnCount(self, parent=_ROOT) -> int:
+        return len(COLUMNS)
+
+    def headerData(self, section, orientation, role=Qt.ItemDataRole.DisplayRole):
+        if orientation != Qt.Orientation.Horizontal:
+            return None
+        if role == Qt.ItemDataRole.DisplayRole:
+            return COLUMNS[section]
+        if role == Qt.ItemDataRole.ToolTipRole and section >= FIRST_CHECK and section - FIRST_CHECK < len(CHECKS):
+            key = list(CHECKS)[section - FIRST_CHECK]   # the full names, since the titles are short
+            return f"held-out = cross-validated; {CHECKS[key][0]}"
+        return None
+
+    def data(self, index, role=Qt.ItemDataRole.DisplayRole):
+        if not index.isValid():
+            return None
+        r, c = index.row(), index.column()
+        if c == 0 and self.cameras[r] == self.marked:
+            if role == Qt.ItemDataRole.DisplayRole:
+                return f"▶ {self.cameras[r]}"
+            if role == Qt.ItemDataRole.FontRole:
+                return self._bold
+            if role == Qt.ItemDataRole.BackgroundRole:
+                return _MARK
+        return self.cells[r][c].get(role)
+
+
+class CameraList(QTableView):
     """Rows in rig order; ``camera_selected(id)`` when the supervisor picks one (click or keys)."""
 
     camera_selected = Signal(str)
 
     def __init__(self, parent=None):
-        super().__init__(0, len(COLUMNS), parent)
-        self.setHorizontalHeaderLabels(COLUMNS)
+        super().__init__(parent)
+        self.table = CameraModel(self)
+        self.setModel(self.table)
         self.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
         self.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         self.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
@@ -51,46 +141,27 @@ class CameraList(QTableWidget):
         header.setStretchLastSection(True)
         header.setDefaultAlignment(Qt.AlignmentFlag.AlignCenter | Qt.AlignmentFlag.AlignVCenter)
         header.setFixedHeight(40)
-        for j, key in enumerate(CHECKS, start=FIRST_CHECK):   # the full names, since the titles are short
-            self.horizontalHeaderItem(j).setToolTip(f"held-out = cross-validated; {CHECKS[key][0]}")
-        self.cameras: list[str] = []
         self.checks: dict[str, CameraChecks | None] = {}
-        self.itemSelectionChanged.connect(self._selected)
+        self.selectionModel().selectionChanged.connect(self._selected)
+        self._quiet = False
         # the selected row keeps its badge colours (a selection fill would hide them); the camera
-        # cell of the selected row is marked instead (see _mark)
+        # cell of the selected row is marked instead
         self.setItemDelegate(_KeepColoursDelegate(self))
+
+    @property
+    def cameras(self) -> list[str]:
+        return self.table.cameras
 
     def set_rows(self, rows: list[tuple[str, str, CameraChecks | None, str]]) -> None:
         """``rows``: (camera id, rig description ``short|full``, its checks or None if uncalibrated,
         review status)."""
         current = self.current_camera()
-        self.blockSignals(True)
-        self.setRowCount(len(rows))
-        self.cameras = [r[0] for r in rows]
         self.checks = {r[0]: r[2] for r in rows}
-        for i, (cam, description, checks, review) in enumerate(rows):
-            item = QTableWidgetItem(cam)
-            item.setToolTip(description.partition("|")[2] or description)
-            item.setData(Qt.ItemDataRole.UserRole, cam)
-            self.setItem(i, 0, item)
-            short, _, full = description.partition("|")
-            rig = QTableWidgetItem(short)
-            rig.setToolTip(full or short)
-            self.setItem(i, 1, rig)
-            if checks is None:
-                self._badge_cell(i, 2, "none", "none", f"{cam} has no radiometric calibration")
-                for j in range(len(CHECKS)):
-                    self._badge_cell(i, FIRST_CHECK + j, "—", "none", "")
-            else:
-                self._badge_cell(i, 2, checks.overall.upper(), checks.overall, "worst of the checks")
-                for j, key in enumerate(CHECKS):
-                    b = checks.badges.get(key, "none")
-                    self._badge_cell(i, FIRST_CHECK + j, checks.text(key), b, f"{CHECKS[key][0]}: {b}")
-            rev = QTableWidgetItem(review if checks is not None else "")
-            rev.setForeground(QBrush(QColor(REVIEW_COLOURS.get(review, "#9a9a9a"))))
-            rev.setTextAlignment(Qt.AlignmentFlag.AlignCenter)
-            self.setItem(i, len(COLUMNS) - 1, rev)
-        self.blockSignals(False)
+        self._quiet = True
+        try:
+            self.table.set_rows(rows)
+        finally:
+            self._quiet = False
         if current in self.cameras:
             self.select(current, emit=False)
 
@@ -101,42 +172,30 @@ class CameraList(QTableWidget):
         self.setMinimumHeight(h)
         self.setMaximumHeight(h)
 
-    def _badge_cell(self, row: int, col: int, text: str, badge: str, tip: str) -> None:
-        item = QTableWidgetItem(text)
-        item.setTextAlignment(Qt.AlignmentFlag.AlignCenter)
-        item.setBackground(QBrush(badge_colour(badge)))
-        item.setForeground(QBrush(QColor("white")))
-        item.setData(Qt.ItemDataRole.UserRole, badge)
-        item.setToolTip(tip)
-        self.setItem(row, col, item)
+    def text(self, camera: str, column: str) -> str:
+        """The text shown for ``camera`` in ``column`` (a column title, or a check key)."""
+        col = COLUMNS.index(CHECKS[column][3] if column in CHECKS else column)
+        return self.table.index(self.cameras.index(camera), col).data() or ""
 
     def badge(self, camera: str, column: str = "overall") -> str:
         """The badge shown for ``camera`` in ``column`` (``overall`` or a check key)."""
         col = COLUMNS.index(CHECKS[column][3] if column in CHECKS else column)
-        return self.item(self.cameras.index(camera), col).data(Qt.ItemDataRole.UserRole)
+        return self.table.index(self.cameras.index(camera), col).data(BADGE_ROLE)
 
     def current_camera(self) -> str | None:
         rows = self.selectionModel().selectedRows() if self.selectionModel() else []
         return self.cameras[rows[0].row()] if rows else None
 
     def select(self, camera: str, emit: bool = True) -> None:
-        self.blockSignals(not emit)
-        self.selectRow(self.cameras.index(camera))
-        self.blockSignals(False)
-        self._mark(camera)
-
-    def _mark(self, camera: str | None) -> None:
-        for r, cam in enumerate(self.cameras):
-            item = self.item(r, 0)
-            selected = cam == camera
-            item.setText(f"▶ {cam}" if selected else cam)
-            font = QFont(self.font())
-            font.setBold(selected)
-            item.setFont(font)
-            item.setBackground(QBrush(QColor("#3fd0ff" if selected else "#00000000")))
+        self._quiet = not emit
+        try:
+            self.selectRow(self.cameras.index(camera))
+        finally:
+            self._quiet = False
+        self.table.mark(camera)
 
     def _selected(self) -> None:
         cam = self.current_camera()
-        self._mark(cam)
-        if cam is not None:
+        self.table.mark(cam)
+        if cam is not None and not self._quiet:
             self.camera_selected.emit(cam)

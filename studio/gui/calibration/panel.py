@@ -44,10 +44,15 @@ from studio.gui.calibration.thresholds_editor import ThresholdsEditor
 from studio.gui.calibration.tone_plot import TonePlot
 
 TITLE = "Calibration review"
+#: the plots of a camera (and of a report) are drawn a part at a time, each painted at once and
+#: the next started this long after it ended: the event loop goes idle in between (input handled,
+#: other timers run), so no burst of GUI-thread work is more than one part and its paint
+STAGE_GAP_MS = 15
 #: the banner's text on its own background, legible whatever the window's palette
 BANNER_STYLES = {kind: f"QLabel {{ background:{bg}; color:{fg}; border-radius:3px; padding:4px 8px; }}"
                  for kind, (bg, fg) in {"info": ("#2d333b", "#e6edf3"), "ok": ("#12361f", "#9be9b8"),
                                         "warn": ("#3d2e00", "#f5c451"), "error": ("#4a1719", "#ffb3ae")}.items()}
+BANNER_EMPTY = "QLabel { background: transparent; padding:4px 8px; }"
 
 
 def _splitter(orientation, *widgets, sizes=None) -> QSplitter:
@@ -83,7 +88,8 @@ class CalibrationPanel(QWidget):
         self._jobs: dict[str, object] = {}      # slot ("resolve" / "io") → running JobBridge
         self._report = None                     # (path, snapshot, image generator) while rendering
         self._frame_next: tuple[str, str] | None = None   # chart frame asked for while busy
-        self._report_timer = QTimer(self)
+        self._report_timer = QTimer(self)   # one report plot per step, STAGE_GAP_MS after the last ended
+        self._report_timer.setSingleShot(True)
         self._report_timer.timeout.connect(self._report_step)
         self._build()
         self._set_message("Open a session (File → Open session…, Ctrl+O) to review its radiometric calibrations.")
@@ -115,6 +121,7 @@ class CalibrationPanel(QWidget):
             bar.addWidget(w)
         self.banner = QLabel("")
         self.banner.setWordWrap(True)
+        self.banner.setMinimumHeight(self.banner.fontMetrics().height() + 10)   # one line, always there
         self.banner.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
 
         self.camera_list = CameraList()
@@ -298,27 +305,33 @@ class CalibrationPanel(QWidget):
         cal = self.cals.get(self.camera)
         outliers = set(self.checks[self.camera].outliers) if cal is not None else set()
         pending = self.pending()
+        plots = self.model.plots.get(self.camera) if cal is not None else None   # arrays made in the engine
         self.chart_view.set_calibration(cal, self.thresholds, outliers, pending)
-        self.patch_table.set_calibration(cal, outliers, pending)
+        self.patch_table.set_calibration(cal, outliers, pending, plots.patches if plots else None)
         self.stats_view.set_calibration(cal)
         self.review_box.show_review(self.camera, cal.review if cal is not None else None)
         self._update_buttons()
-        # the plots follow, one per event-loop turn (each is 20-50 ms of pyqtgraph on the GUI
-        # thread; all at once held it 0.15-0.6 s): ``views_drawn`` when the last is in
+        # the plots follow, a part of one per event-loop turn (all at once held the GUI thread
+        # 0.15-0.6 s): ``views_drawn`` when the last is in
         thresholds, cals, camera = self.thresholds, self.cals, self.camera
-        self._stages = [lambda: self.response_plot.set_data(cals, camera, self.filters()),
-                        lambda: self.tone_plot.set_calibration(cal, thresholds),
-                        lambda: self.residual_plot.set_calibration(cal, thresholds)]
+        self._stages = [(self.response_plot, lambda: self.response_plot.set_data(cals, camera, self.filters())),
+                        *((self.tone_plot, f) for f in self.tone_plot.stages(cal, thresholds, plots.tone if plots else None)),
+                        *((self.residual_plot, f) for f in self.residual_plot.stages(
+                            cal, thresholds, plots.residuals if plots else None))]
         self._stage_gen = getattr(self, "_stage_gen", 0) + 1
-        QTimer.singleShot(0, self, lambda g=self._stage_gen: self._next_stage(g))
+        QTimer.singleShot(STAGE_GAP_MS, self, lambda g=self._stage_gen: self._next_stage(g))
 
     def _next_stage(self, generation: int) -> None:
         if generation != self._stage_gen:
             return   # a newer camera was asked for: its own stages run
         if self._stages:
-            self._stages.pop(0)()
+            widget, stage = self._stages.pop(0)
+            stage()
+            # painted now, inside this step: left to the next paint event it ran just before the
+            # following step, and the two made one burst of GUI-thread work
+            widget.repaint()
         if self._stages:
-            QTimer.singleShot(0, self, lambda: self._next_stage(generation))
+            QTimer.singleShot(STAGE_GAP_MS, self, lambda: self._next_stage(generation))
         else:
             self.views_drawn.emit(self.camera or "")
 
@@ -381,9 +394,10 @@ class CalibrationPanel(QWidget):
         self._submit("resolve", steps.resolve_camera, self.root, self.cals[cam], excluded, self.solver,
                      name=f"re-solve {cam}", on_done=self._resolved)
 
-    def _resolved(self, cal: CameraCalibration) -> None:
+    def _resolved(self, resolved: steps.ResolvedCamera) -> None:
+        cal = resolved.cal
         cam = cal.camera
-        nxt = self.model.resolve_ended(cal)
+        nxt = self.model.resolve_ended(cal, resolved.plots)
         self._refresh_checks()
         if cam == self.camera:
             self._show_camera()
@@ -474,7 +488,7 @@ class CalibrationPanel(QWidget):
         snapshot = (dict(self.cals), self.thresholds, self.filters(), self.camera_rows())
         self._report = (Path(path), snapshot, report.render_images(*snapshot[:3]))
         self._update_buttons()
-        self._report_timer.start(0)
+        self._report_timer.start(STAGE_GAP_MS)   # one plot per turn, the loop idle between them
 
     def _report_step(self) -> None:
         from studio.gui.calibration import report
@@ -484,9 +498,10 @@ class CalibrationPanel(QWidget):
             fraction, message = next(gen)
             self.progress.setValue(int(fraction * 900))
             self.progress.setFormat(f"{message}  %p%")
+            self._report_timer.start(STAGE_GAP_MS)
             return
         except StopIteration as stop:
-            comparison, images = stop.value
+            comparison, images = stop.value   # RGB arrays: encoded as PNG in the engine
         except Exception as exc:  # noqa: BLE001 — a plot that cannot be drawn must not leave the panel stuck
             import traceback
 
@@ -498,8 +513,12 @@ class CalibrationPanel(QWidget):
         self._report_timer.stop()
         self._report = None
         m = self.session.manifest
-        text = report.build_report(m.name, str(self.root), report.sections_for(cameras, cals, thresholds, images),
-                                   thresholds, comparison, m.source, thresholds_saved=self.model.thresholds_saved)
+        saved, root = self.model.thresholds_saved, str(self.root)
+
+        def text() -> str:   # on the engine's worker: PNG encoding and the HTML, no Qt, no widget
+            pngs, camera_pngs = report.encode_images(comparison, images)
+            return report.build_report(m.name, root, report.sections_for(cameras, cals, thresholds, camera_pngs),
+                                       thresholds, pngs, m.source, thresholds_saved=saved)
 
         def done(out):
             self._set_message(f"Report written to {out}", "ok")
@@ -594,8 +613,11 @@ class CalibrationPanel(QWidget):
             self.progress.setFormat("cancelling…")
 
     def _set_message(self, html: str, kind: str = "info") -> None:
-        self.banner.setVisible(bool(html))
-        self.banner.setStyleSheet(BANNER_STYLES[kind])
+        # the banner keeps its place when empty: showing and hiding it moved every view below it,
+        # and re-laying out and repainting all of them took 60-110 ms of GUI thread per message
+        style = BANNER_STYLES[kind] if html else BANNER_EMPTY
+        if self.banner.styleSheet() != style:
+            self.banner.setStyleSheet(style)
         self.banner.setText(html)
         self.message = html
 

@@ -1,47 +1,50 @@
 """The per-patch table: sortable, filterable, with a Use checkbox that excludes or includes a patch.
 
-A :class:`PatchModel` over the calibration's :class:`PatchTable` (one row per patch, nothing
-copied), sorted and filtered by a :class:`QSortFilterProxyModel` on a numeric sort role so ΔE
-columns sort as numbers. RGB columns show three values and sort by their magnitude. Exclusion:
-untick *Use*, the context menu (Exclude / Include selected) or Del / Ins; saturated and dark
-patches were left out by the measurement and cannot be included here.
+A :class:`PatchModel` over the calibration's :class:`PatchTable` that sorts and filters itself
+with numpy (``order``: the patches shown, in view order): ΔE columns sort as numbers, RGB columns
+by their magnitude, left-out patches (NaN) last. Every cell is made once per calibration —
+the fixed columns in the engine (:func:`studio.app.review_plots.patch_cells`), Use and Flag here
+as the supervisor's edits change them — so painting and sorting only look values up. (A
+``QSortFilterProxyModel`` asked ``data`` ≈ 2,400 times from Python per sort: 40-60 ms a reset.)
+Exclusion: untick *Use*, the context menu (Exclude / Include selected) or Del / Ins; saturated
+and dark patches were left out by the measurement and cannot be included here.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtCore import QAbstractTableModel, QModelIndex, QSortFilterProxyModel, Qt, Signal
+from PySide6.QtCore import QAbstractTableModel, QModelIndex, Qt, Signal
 from PySide6.QtGui import QAction, QBrush, QColor, QKeySequence
 from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QHBoxLayout, QHeaderView, QLabel,
                                QLineEdit, QMenu, QTableView, QVBoxLayout, QWidget)
 
 from studio.app.review import TOGGLEABLE
-from studio.calibration.result import CameraCalibration, relative_error
+from studio.app.review_plots import PatchCells, patch_cells
+from studio.calibration.result import CameraCalibration
 from studio.gui.calibration.style import FLAG_COLOURS
 
 # the columns a supervisor sorts by come first; the RGB detail follows
 COLUMNS = ("Use", "Chart", "Patch", "Held-out ΔE₀₀", "ΔE₀₀", "Held-out rel. err", "Flag", "Code RGB",
            "Observed RGB", "Predicted RGB", "Residual RGB")
-SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 FILTERS = ("all patches", "used", "outliers", "excluded", "left out (saturated/dark)")
 _ROOT = QModelIndex()
+_RIGHT = int(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
+_GREY = QBrush(QColor("#8a8a8a"))
+_RED = QBrush(QColor("#ff6b6b"))
 
 
-def _num(x: float) -> float:
-    """Sort key of a number: patches left out (NaN) sort below every measured one."""
-    return float(x) if np.isfinite(x) else -np.inf
-
-
-def _fmt(x: float, spec: str = ".2f") -> str:
-    return format(x, spec) if np.isfinite(x) else "—"
-
-
-def _rgb(v: np.ndarray, digits: int = 4) -> str:
-    return "  ".join(f"{x:.{digits}f}" for x in v)
+def _flag_brush(flag: str) -> QBrush | None:
+    colour = FLAG_COLOURS.get(flag)
+    if not colour:
+        return None
+    c = QColor(colour)
+    c.setAlpha(90)
+    return QBrush(c)
 
 
 class PatchModel(QAbstractTableModel):
-    """``toggled(key, use)`` when the Use box of a patch is clicked."""
+    """``toggled(key, use)`` when the Use box of a patch is clicked. Rows are view rows: row ``r``
+    shows patch ``order[r]`` (:meth:`patch`)."""
 
     toggled = Signal(str, bool)
 
@@ -50,46 +53,115 @@ class PatchModel(QAbstractTableModel):
         self.cal: CameraCalibration | None = None
         self.outliers: set[int] = set()
         self.pending: set[str] = set()
-        self._rows: list[dict] = []
-        self._sort: list[dict] = []
-        self._use: list[bool] = []
+        self.cells: PatchCells | None = None
+        self.order = np.empty(0, int)            # patch index of each view row
+        self.keys: list[str] = []
+        self._use = np.empty(0, bool)
+        self._flag: list[str] = []
+        self._sort = (COLUMNS.index("Held-out ΔE₀₀"), Qt.SortOrder.DescendingOrder)
+        self._filter = (FILTERS[0], "")
+        self._brushes = {f: _flag_brush(f) for f in FLAG_COLOURS}
 
-    def set_calibration(self, cal: CameraCalibration | None, outliers: set[int], pending: set[str]) -> None:
-        """Show ``cal``'s patches. Every cell's text and sort key is computed here, once, in numpy:
-        the view asks ``data`` thousands of times while sorting and painting, and computing there
-        (``PatchTable.used`` is an ``np.isin`` per call) held the GUI thread 0.4-0.8 s."""
+    # -- contents ----------------------------------------------------------------------------
+    def set_calibration(self, cal: CameraCalibration | None, outliers: set[int], pending: set[str],
+                        cells: PatchCells | None = None) -> None:
+        """Show ``cal``'s patches; ``cells``: its fixed columns if the engine made them."""
         self.beginResetModel()
+        if cal is not self.cal or cells is not None:
+            self.cells = (cells or patch_cells(cal)) if cal is not None else None
+            self.keys = [cal.patches.key(i) for i in range(len(cal.patches))] if cal is not None else []
         self.cal, self.outliers, self.pending = cal, outliers, pending
-        self._rows, self._sort, self._use = [], [], []
+        self._use, self._flag = np.empty(0, bool), []
         if cal is not None:
             p = cal.patches
-            used = p.used
-            keys = [p.key(i) for i in range(len(p))]
-            rel = np.where(used, relative_error(p.observed, p.heldout).max(axis=1), np.nan)
-            norms = {k: np.linalg.norm(getattr(p, a), axis=1) for k, a in
-                     (("Code RGB", "code"), ("Observed RGB", "observed"), ("Predicted RGB", "predicted"),
-                      ("Residual RGB", "residual"))}
-            for r in range(len(p)):
-                use = bool(used[r]) != (keys[r] in pending)
-                flag = p.flag[r]
-                if flag in ("ok", "outlier"):   # outliers follow the thresholds being edited, not the stored fit's
-                    flag = "outlier" if r in outliers else "ok"
-                if keys[r] in pending:
-                    flag += " → " + ("ok" if use else "excluded") + " (re-solving)"
-                self._use.append(use)
-                self._rows.append({"Use": "", "Chart": p.chart[r], "Patch": p.name[r], "Code RGB": _rgb(p.code[r], 3),
-                                   "Observed RGB": _rgb(p.observed[r]), "Predicted RGB": _rgb(p.predicted[r]),
-                                   "Residual RGB": _rgb(p.residual[r]), "ΔE₀₀": _fmt(p.delta_e[r]),
-                                   "Held-out ΔE₀₀": _fmt(p.heldout_delta_e[r]), "Held-out rel. err": _fmt(rel[r], ".1%"),
-                                   "Flag": flag})
-                self._sort.append({"Use": float(use), "Chart": p.chart[r], "Patch": p.name[r],
-                                   **{k: float(v[r]) for k, v in norms.items()}, "ΔE₀₀": _num(p.delta_e[r]),
-                                   "Held-out ΔE₀₀": _num(p.heldout_delta_e[r]), "Held-out rel. err": _num(rel[r]),
-                                   "Flag": flag})
+            self._use = p.used != np.array([k in pending for k in self.keys], bool)
+            flags = []
+            for r, f in enumerate(p.flag):
+                if f in ("ok", "outlier"):   # outliers follow the thresholds being edited, not the stored fit's
+                    f = "outlier" if r in outliers else "ok"
+                if self.keys[r] in pending:
+                    f += " → " + ("ok" if self._use[r] else "excluded") + " (re-solving)"
+                flags.append(f)
+            self._flag = flags
+        self.order = self._ordered()
         self.endResetModel()
 
+    def patch_count(self) -> int:
+        return 0 if self.cal is None else len(self.cal.patches)
+
+    def patch(self, row: int) -> int:
+        """Patch-table index shown in view row ``row``."""
+        return int(self.order[row])
+
+    def row_of(self, patch: int) -> int:
+        """View row of patch ``patch`` (−1 when filtered out)."""
+        hit = np.flatnonzero(self.order == patch)
+        return int(hit[0]) if hit.size else -1
+
+    def used(self, patch: int) -> bool:
+        """Whether the patch is (or, with a re-solve pending, will be) used."""
+        return bool(self._use[patch])
+
+    def rel(self, patch: int) -> float:
+        """Held-out relative error of a used patch, worst channel (NaN when left out)."""
+        return float(self.cells.rel[patch])
+
+    def flag_text(self, patch: int) -> str:
+        return self._flag[patch]
+
+    # -- sorting and filtering (numpy, then one layout change) --------------------------------
+    def _visible(self) -> np.ndarray:
+        if self.cal is None:
+            return np.empty(0, bool)
+        p, (kind, text) = self.cal.patches, self._filter
+        n = len(p)
+        flag = np.asarray(p.flag)
+        pending = np.array([k in self.pending for k in self.keys], bool)
+        mask = {"all patches": np.ones(n, bool), "used": self._use,
+                "outliers": np.isin(np.arange(n), list(self.outliers)),
+                "excluded": (flag == "excluded") | (pending & ~self._use),
+                "left out (saturated/dark)": np.isin(flag, ["saturated", "dark"])}[kind]
+        if text:
+            mask = mask & np.array([text in k.lower() for k in self.keys], bool)
+        return mask
+
+    def _ordered(self) -> np.ndarray:
+        if self.cal is None:
+            return np.empty(0, int)
+        col, order = COLUMNS[self._sort[0]], self._sort[1]
+        if col == "Use":
+            key = self._use.astype(float)
+        elif col == "Flag":
+            key = np.asarray(self._flag, str)
+        else:
+            key = self.cells.sort[col]
+        idx = np.argsort(key, kind="stable")
+        if order == Qt.SortOrder.DescendingOrder:
+            idx = idx[::-1]
+        return idx[self._visible()[idx]]
+
+    def _relayout(self) -> None:
+        """Re-sort and re-filter, keeping the selection on the same patches."""
+        self.layoutAboutToBeChanged.emit()
+        old = self.persistentIndexList()
+        patches = [int(self.order[i.row()]) if 0 <= i.row() < len(self.order) else -1 for i in old]
+        self.order = self._ordered()
+        pos = {int(p): r for r, p in enumerate(self.order)}
+        self.changePersistentIndexList(old, [self.index(pos[p], i.column()) if p in pos else QModelIndex()
+                                             for p, i in zip(patches, old)])
+        self.layoutChanged.emit()
+
+    def sort(self, column: int, order=Qt.SortOrder.AscendingOrder) -> None:  # Qt API
+        self._sort = (column, order)
+        self._relayout()
+
+    def set_filter(self, kind: str, text: str) -> None:
+        self._filter = (kind, text.lower())
+        self._relayout()
+
+    # -- Qt model API ------------------------------------------------------------------------
     def rowCount(self, parent=_ROOT) -> int:
-        return 0 if parent.isValid() or self.cal is None else len(self.cal.patches)
+        return 0 if parent.isValid() else len(self.order)
 
     def columnCount(self, parent=_ROOT) -> int:
         return len(COLUMNS)
@@ -99,47 +171,34 @@ class PatchModel(QAbstractTableModel):
             return COLUMNS[section]
         return None
 
-    def used(self, row: int) -> bool:
-        """Whether the patch is (or, with a re-solve pending, will be) used."""
-        return self._use[row]
-
-    def rel(self, row: int) -> float:
-        """Held-out relative error of a used patch, worst channel (NaN when left out)."""
-        return self._sort[row]["Held-out rel. err"]
-
-    def flag_text(self, row: int) -> str:
-        return self._rows[row]["Flag"]
-
     def data(self, index, role=Qt.ItemDataRole.DisplayRole):
         if not index.isValid() or self.cal is None:
             return None
-        p, r, col = self.cal.patches, index.row(), COLUMNS[index.column()]
-        if role == Qt.ItemDataRole.CheckStateRole and col == "Use":
-            return Qt.CheckState.Checked if self.used(r) else Qt.CheckState.Unchecked
+        r, col = int(self.order[index.row()]), COLUMNS[index.column()]
         if role == Qt.ItemDataRole.DisplayRole:
-            return self._rows[r][col]
-        if role == SORT_ROLE:
-            return self._sort[r][col]
+            if col == "Use":
+                return ""
+            return self._flag[r] if col == "Flag" else self.cells.text[col][r]
+        if role == Qt.ItemDataRole.CheckStateRole and col == "Use":
+            return Qt.CheckState.Checked if self._use[r] else Qt.CheckState.Unchecked
         if role == Qt.ItemDataRole.ForegroundRole:
-            if not self.used(r):
-                return QBrush(QColor("#8a8a8a"))
+            if not self._use[r]:
+                return _GREY
             if r in self.outliers and col in ("Held-out ΔE₀₀", "Flag"):
-                return QBrush(QColor("#ff6b6b"))
+                return _RED
+            return None
         if role == Qt.ItemDataRole.BackgroundRole and col == "Flag":
-            colour = FLAG_COLOURS.get("outlier" if r in self.outliers else p.flag[r])
-            if colour:
-                c = QColor(colour)
-                c.setAlpha(90)
-                return QBrush(c)
+            return self._brushes.get("outlier" if r in self.outliers else self.cal.patches.flag[r])
         if role == Qt.ItemDataRole.TextAlignmentRole and col not in ("Use", "Chart", "Patch", "Flag"):
-            return int(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
-        if role == Qt.ItemDataRole.ToolTipRole and col == "Use" and p.flag[r] not in TOGGLEABLE:
-            return f"{p.flag[r]}: left out by the measurement"
+            return _RIGHT
+        if role == Qt.ItemDataRole.ToolTipRole and col == "Use" and self.cal.patches.flag[r] not in TOGGLEABLE:
+            return f"{self.cal.patches.flag[r]}: left out by the measurement"
         return None
 
     def flags(self, index):
         base = super().flags(index)
-        if self.cal is not None and COLUMNS[index.column()] == "Use" and self.cal.patches.flag[index.row()] in TOGGLEABLE:
+        if self.cal is not None and index.isValid() and COLUMNS[index.column()] == "Use" and \
+                self.cal.patches.flag[self.patch(index.row())] in TOGGLEABLE:
             return base | Qt.ItemFlag.ItemIsUserCheckable
         return base
 
@@ -147,36 +206,10 @@ class PatchModel(QAbstractTableModel):
         if role != Qt.ItemDataRole.CheckStateRole or COLUMNS[index.column()] != "Use":
             return False
         use = Qt.CheckState(value) == Qt.CheckState.Checked
-        if use != self.used(index.row()):
-            self.toggled.emit(self.cal.patches.key(index.row()), use)
+        r = self.patch(index.row())
+        if use != self.used(r):
+            self.toggled.emit(self.keys[r], use)
         return True
-
-
-class PatchFilter(QSortFilterProxyModel):
-    """Text search over chart/patch names and a flag filter."""
-
-    def __init__(self, parent=None):
-        super().__init__(parent)
-        self.kind = FILTERS[0]
-        self.text = ""
-        self.setSortRole(SORT_ROLE)
-
-    def set_filter(self, kind: str, text: str) -> None:
-        self.beginFilterChange()   # Qt ≥ 6.9's replacement of invalidateFilter()
-        self.kind, self.text = kind, text.lower()
-        self.endFilterChange()
-
-    def filterAcceptsRow(self, row, parent) -> bool:
-        m: PatchModel = self.sourceModel()
-        if m.cal is None:
-            return False
-        p = m.cal.patches
-        if self.text and self.text not in p.key(row).lower():
-            return False
-        flag = p.flag[row]
-        return {"all patches": True, "used": m.used(row), "outliers": row in m.outliers,
-                "excluded": flag == "excluded" or (p.key(row) in m.pending and not m.used(row)),
-                "left out (saturated/dark)": flag in ("saturated", "dark")}[self.kind]
 
 
 class PatchTableView(QWidget):
@@ -192,10 +225,8 @@ class PatchTableView(QWidget):
         super().__init__(parent)
         self.model = PatchModel(self)
         self.model.toggled.connect(lambda key, use: self.exclusion_requested.emit([key], not use))
-        self.proxy = PatchFilter(self)
-        self.proxy.setSourceModel(self.model)
         self.view = QTableView()
-        self.view.setModel(self.proxy)
+        self.view.setModel(self.model)
         self.view.setSortingEnabled(True)
         self.view.sortByColumn(COLUMNS.index("Held-out ΔE₀₀"), Qt.SortOrder.DescendingOrder)  # worst first
         self.view.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
@@ -237,9 +268,10 @@ class PatchTableView(QWidget):
         lay.addLayout(bar)
         lay.addWidget(self.view, 1)
 
-    def set_calibration(self, cal, outliers: set[int], pending: set[str]) -> None:
+    def set_calibration(self, cal, outliers: set[int], pending: set[str], cells: PatchCells | None = None) -> None:
         previous = self.model.cal
-        self.model.set_calibration(cal, outliers, pending)
+        self.model._filter = (self.kind.currentText(), self.search.text().lower())
+        self.model.set_calibration(cal, outliers, pending, cells)
         if cal is not None and (previous is None or previous.camera != cal.camera):
             # worst first, by the metric that judges this camera (ΔE only on clear cameras)
             from studio.calibration.review import judged_by_de
@@ -247,32 +279,50 @@ class PatchTableView(QWidget):
             key = "Held-out ΔE₀₀" if judged_by_de(cal) else "Held-out rel. err"
             self.view.sortByColumn(COLUMNS.index(key), Qt.SortOrder.DescendingOrder)
         if cal is not None and not self._sized:
-            self.view.resizeColumnsToContents()
+            self._size_columns()
             self._sized = True
-        self._filter()
+        self._count()
+
+    def _size_columns(self) -> None:
+        """Widths from the header and each column's longest text, measured once with the font's
+        metrics (``resizeColumnsToContents`` asked every cell's size hint: 50-80 ms)."""
+        fm = self.view.fontMetrics()
+        header = self.view.horizontalHeader()
+        cells = self.model.cells
+        for c, name in enumerate(COLUMNS):
+            texts = self.model._flag if name == "Flag" else (cells.text.get(name, []) if cells else [])
+            longest = max(texts, key=len, default="")
+            room = 34 if name == "Use" else 18   # the check box; the cell's margins
+            header.resizeSection(c, max(fm.horizontalAdvance(name) + 24, fm.horizontalAdvance(longest) + room))
 
     def _filter(self) -> None:
-        self.proxy.set_filter(self.kind.currentText(), self.search.text())
-        self.count.setText(f"{self.proxy.rowCount()} of {self.model.rowCount()} patches")
+        self.model.set_filter(self.kind.currentText(), self.search.text())
+        self._count()
+
+    def _count(self) -> None:
+        self.count.setText(f"{self.model.rowCount()} of {self.model.patch_count()} patches")
+
+    def rows(self) -> int:
+        """Patches shown (after the filter)."""
+        return self.model.rowCount()
 
     def source_row(self, view_row: int) -> int:
-        return self.proxy.mapToSource(self.proxy.index(view_row, 0)).row()
+        """Patch-table row of the patch shown in ``view_row``."""
+        return self.model.patch(view_row)
 
     def view_row(self, key: str) -> int:
         """Row in the (sorted, filtered) view of the patch ``chart/name`` (−1 if hidden)."""
-        p = self.model.cal.patches
-        src = [p.key(i) for i in range(len(p))].index(key)
-        return self.proxy.mapFromSource(self.model.index(src, 0)).row()
+        return self.model.row_of(self.model.keys.index(key))
 
     def selected_keys(self) -> list[str]:
         rows = {self.source_row(ix.row()) for ix in self.view.selectionModel().selectedRows()}
-        return [self.model.cal.patches.key(r) for r in sorted(rows)]
+        return [self.model.keys[r] for r in sorted(rows)]
 
     def _request(self, exclude: bool) -> None:
-        p = self.model.cal.patches if self.model.cal is not None else None
-        if p is None:
+        if self.model.cal is None:
             return
-        keys = [k for k in self.selected_keys() if p.flag[[p.key(i) for i in range(len(p))].index(k)] in TOGGLEABLE]
+        flags = dict(zip(self.model.keys, self.model.cal.patches.flag))
+        keys = [k for k in self.selected_keys() if flags[k] in TOGGLEABLE]
         if keys:
             self.exclusion_requested.emit(keys, exclude)
 

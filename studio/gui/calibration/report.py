@@ -16,7 +16,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from PySide6.QtCore import QBuffer, QByteArray, QIODevice
+import numpy as np
+from PySide6.QtGui import QImage
 
 from studio import __version__
 from studio.calibration.result import CameraCalibration, Thresholds
@@ -40,19 +41,26 @@ class CameraSection:
     images: dict[str, bytes] = field(default_factory=dict)   # caption → PNG
 
 
-def png_bytes(widget, size=PLOT_SIZE, part=None) -> bytes:
-    """Render a widget (shown or not) laid out at ``size`` to PNG bytes; ``part``: only that child
-    (the plot without its controls, which mean nothing on paper)."""
+def grab_rgb(widget, size=PLOT_SIZE, part=None) -> np.ndarray:
+    """Render a widget (shown or not) laid out at ``size`` into an (H, W, 3) uint8 RGB image;
+    ``part``: only that child (the plot without its controls, which mean nothing on paper). The
+    PNG is encoded later, in the engine (:func:`studio.app.review_steps.png_bytes`): encoding
+    on the GUI thread was 15-30 ms of each of the report's 43 steps."""
     widget.resize(*size)
     if widget.layout() is not None:
         widget.layout().activate()   # a hidden widget lays its children out only when asked
-    pixmap = (part or widget).grab()
-    data = QByteArray()
-    buf = QBuffer(data)
-    buf.open(QIODevice.OpenModeFlag.WriteOnly)
-    pixmap.save(buf, "PNG")
-    buf.close()
-    return bytes(data)
+    image = (part or widget).grab().toImage().convertToFormat(QImage.Format.Format_RGB888)
+    w, h, stride = image.width(), image.height(), image.bytesPerLine()
+    return np.frombuffer(image.constBits(), np.uint8, count=stride * h).reshape(h, stride)[:, :w * 3] \
+        .reshape(h, w, 3).copy()
+
+
+def encode_images(comparison: dict[str, np.ndarray], per_camera: dict[str, dict[str, np.ndarray]]):
+    """The report's images as PNG bytes (caption → PNG, as :func:`build_report` takes them)."""
+    from studio.app.review_steps import png_bytes
+
+    return ({k: png_bytes(v) for k, v in comparison.items()},
+            {cam: {k: png_bytes(v) for k, v in imgs.items()} for cam, imgs in per_camera.items()})
 
 
 def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, filters: dict[str, str | None]):
@@ -60,7 +68,8 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
 
     Yields ``(fraction, message)`` after each image so the caller can return to the event loop
     between images (the GUI stays responsive); its return value is ``(comparison images,
-    camera → images)``, each a caption → PNG dictionary.
+    camera → images)``, each a caption → (H, W, 3) RGB image dictionary (:func:`encode_images`
+    makes them PNGs).
     """
     from studio.gui.calibration.chart_view import ChartView
     from studio.calibration.review import outlier_indices
@@ -68,43 +77,56 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
     from studio.gui.calibration.response_plot import ResponsePlot
     from studio.gui.calibration.tone_plot import TonePlot
 
-    response, chart, tone, residual = ResponsePlot(), ChartView(), TonePlot(), ResidualPlot()
-    total = 3 + sum(3 + len(set(cal.patches.chart)) for cal in cals.values())
+    total = 4 + 3 + sum(3 + len(set(cal.patches.chart)) for cal in cals.values())
+    made = []
     done = 0
     try:
-        comparison: dict[str, bytes] = {}
+        # the widgets one per step, then every plot in two: its data, then its picture (each
+        # half a plot's GUI-thread time: the heartbeat's 50 ms hold on a loaded machine)
+        for cls in (ResponsePlot, ChartView, TonePlot, ResidualPlot):
+            made.append(cls() if cls is ChartView else cls(deferred=True))
+            for _ in getattr(made[-1], "build", ()):
+                yield done / total, "report: preparing the plots"
+            done += 1
+            yield done / total, "report: preparing the plots"
+        response, chart, tone, residual = made
+        comparison: dict[str, np.ndarray] = {}
         response.set_data(cals, None, filters)
         for c, name in enumerate(CHANNELS):
             response.compare(c, "all cameras", normalise=True)
-            comparison[f"{name} channel of every camera (normalised)"] = png_bytes(response, part=response.plot)
+            yield done / total, f"report: {name} channel of every camera"
+            comparison[f"{name} channel of every camera (normalised)"] = grab_rgb(response, part=response.plot)
             done += 1
             yield done / total, f"report: {name} channel of every camera"
         response.mode.setCurrentText("This camera")
-        per_camera: dict[str, dict[str, bytes]] = {}
+        per_camera: dict[str, dict[str, np.ndarray]] = {}
         for cam, cal in cals.items():
             images = per_camera.setdefault(cam, {})
             response.set_data(cals, cam, filters)
-            images["Spectral response ±1σ"] = png_bytes(response, part=response.plot)
+            yield done / total, f"report: {cam} response"
+            images["Spectral response ±1σ"] = grab_rgb(response, part=response.plot)
             done += 1
             yield done / total, f"report: {cam} response"
             outliers = set(outlier_indices(cal, thresholds))
             chart.set_calibration(cal, thresholds, outliers, set())
             for name in dict.fromkeys(cal.patches.chart):
                 chart.show_chart(name)
-                images[f"{name}: captured vs reconstructed, held-out ΔE₀₀"] = png_bytes(chart, part=chart.canvas)
+                images[f"{name}: captured vs reconstructed, held-out ΔE₀₀"] = grab_rgb(chart, part=chart.canvas)
                 done += 1
                 yield done / total, f"report: {cam} {name}"
             tone.set_calibration(cal, thresholds)
-            images["Tone curve and its samples"] = png_bytes(tone)
+            yield done / total, f"report: {cam} tone curve"
+            images["Tone curve and its samples"] = grab_rgb(tone)
             done += 1
             yield done / total, f"report: {cam} tone curve"
             residual.set_calibration(cal, thresholds)
-            images["Residuals"] = png_bytes(residual)
+            yield done / total, f"report: {cam} residuals"
+            images["Residuals"] = grab_rgb(residual)
             done += 1
             yield done / total, f"report: {cam} residuals"
         return comparison, per_camera
     finally:
-        for w in (response, chart, tone, residual):
+        for w in made:
             w.deleteLater()
 
 
@@ -225,7 +247,7 @@ def export_report(path: str | Path, session_name: str, session_path: str, camera
         try:
             next(gen)
         except StopIteration as stop:
-            comparison, images = stop.value
+            comparison, images = encode_images(*stop.value)
             break
     text = build_report(session_name, session_path, sections_for(cameras, cals, thresholds, images), thresholds,
                         comparison, source, thresholds_saved)

@@ -5,6 +5,9 @@ every calibrated camera (optionally only the clear or only the filtered ones), t
 thicker, so a camera whose curve strays from its siblings stands out. *Normalised* divides each
 curve (and its band) by the camera's peak, removing exposure and gain differences that say
 nothing about the spectral shape.
+
+The curves and bands are plot items made once and given new data per camera (``setData``); the
+legend is rebuilt only when the curves it names change.
 """
 
 from __future__ import annotations
@@ -15,14 +18,19 @@ from PySide6.QtGui import QColor
 from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QVBoxLayout, QWidget
 
 from studio.calibration.result import CameraCalibration
+from studio.gui.calibration.plot_items import ranged_once, set_title, steady_axes
 from studio.gui.calibration.style import BACKGROUND, CHANNEL_COLOURS, CHANNELS
 
 MODES = ("This camera", "Compare cameras")
+PREMADE_CURVES = 8   # the rig's cameras
 GROUPS = ("all cameras", "clear cameras", "filtered cameras")
 
 
 class ResponsePlot(QWidget):
-    def __init__(self, parent=None):
+    """``deferred``: make the premade curves only as :attr:`build` is advanced, a few per step
+    (see :class:`~studio.gui.calibration.residual_plot.ResidualPlot`)."""
+
+    def __init__(self, parent=None, deferred: bool = False):
         super().__init__(parent)
         self.mode = QComboBox()
         self.mode.addItems(MODES)
@@ -45,6 +53,7 @@ class ResponsePlot(QWidget):
         self.plot = pg.PlotWidget(background=BACKGROUND)
         self.plot.setLabel("bottom", "wavelength", units="nm")
         self.plot.showGrid(x=True, y=True, alpha=0.2)
+        steady_axes(self.plot.getPlotItem())
         self.legend = self.plot.addLegend(offset=(-10, 10), labelTextSize="8pt")
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
@@ -54,6 +63,21 @@ class ResponsePlot(QWidget):
         self.filters: dict[str, str | None] = {}
         self.current: str | None = None
         self.curves: dict[str, pg.PlotDataItem] = {}   # drawn curves by label (for tests)
+        self._bands: list[_Band] = []
+        self._legend_labels: list[str] = []
+        self.build = self._build()
+        if not deferred:
+            for _ in self.build:
+                pass
+
+    def _build(self):
+        """A rig's worth of curves made ahead, with the panel (made on the first camera shown,
+        they held the GUI thread 50-170 ms)."""
+        while len(self._bands) < PREMADE_CURVES:
+            yield
+            for _ in range(4):
+                self._bands.append(_Band(self.plot))
+                self._bands[-1].hide()
 
     def set_data(self, cals: dict[str, CameraCalibration], current: str | None,
                  filters: dict[str, str | None] | None = None) -> None:
@@ -63,66 +87,107 @@ class ResponsePlot(QWidget):
         self.redraw()
 
     def compare(self, channel: int, group: str = "all cameras", normalise: bool = True) -> None:
-        """Switch to the comparison of one channel across cameras."""
-        self.mode.setCurrentText("Compare cameras")
-        self.channel.setCurrentIndex(channel)
-        self.group.setCurrentText(group)
-        self.normalise.setChecked(normalise)
+        """Switch to the comparison of one channel across cameras (drawn once, not once per
+        control set)."""
+        controls = (self.mode, self.channel, self.group, self.normalise)
+        for w in controls:
+            w.blockSignals(True)
+        try:
+            self.mode.setCurrentText("Compare cameras")
+            self.channel.setCurrentIndex(channel)
+            self.group.setCurrentText(group)
+            self.normalise.setChecked(normalise)
+        finally:
+            for w in controls:
+                w.blockSignals(False)
         self.redraw()
 
     def redraw(self) -> None:
-        self.plot.disableAutoRange()   # ranges once, after every curve is in
-        try:
+        with ranged_once(self.plot):
             self._redraw()
-        finally:
-            self.plot.enableAutoRange()
+
+    def _band(self, k: int) -> "_Band":
+        """The ``k``-th curve with its ±1σ band, made on first use and kept (re-creating the
+        items per camera was most of a 100-200 ms redraw)."""
+        while len(self._bands) <= k:
+            self._bands.append(_Band(self.plot))
+        return self._bands[k]
 
     def _redraw(self) -> None:
-        self.plot.clear()
-        self.legend.clear()
-        self.curves = {}
         comparing = self.mode.currentText() == "Compare cameras"
         self.channel.setEnabled(comparing)
         self.group.setEnabled(comparing)
         norm = self.normalise.isChecked()
-        self.plot.setLabel("left", "relative response" if norm else "response (linear value per unit radiance)")
+        left = "relative response" if norm else "response (linear value per unit radiance)"
+        if getattr(self, "_left_label", None) != left:
+            self._left_label = left
+            self.plot.setLabel("left", left)
+        shown: list[tuple[str, CameraCalibration, int, object, float]] = []   # label, cal, channel, colour, width
         if comparing:
             c = self.channel.currentIndex()
             cams = [k for k in self.cals if self._in_group(k)]
-            self.plot.setTitle(f"{CHANNELS[c]} channel, {self.group.currentText()}"
-                               f"{' (normalised to each peak)' if norm else ''}", size="10pt")
+            set_title(self.plot.getPlotItem(), f"{CHANNELS[c]} channel, {self.group.currentText()}"
+                      f"{' (normalised to each peak)' if norm else ''}", "10pt")
             for n, cam in enumerate(cams):
-                cal = self.cals[cam]
-                colour = pg.intColor(n, hues=max(len(cams), 1), sat=200)
-                width = 3 if cam == self.current else 1.3
-                self._curve(cal, c, colour, width, cam, norm)
+                shown.append((cam, self.cals[cam], c, pg.intColor(n, hues=max(len(cams), 1), sat=200),
+                              3 if cam == self.current else 1.3))
         elif self.current in self.cals:
             cal = self.cals[self.current]
-            self.plot.setTitle(f"{self.current}: spectral response ±1σ (α = {cal.alpha:g}, {cal.method})",
-                               size="10pt")
-            for c in range(3):
-                self._curve(cal, c, pg.mkColor(CHANNEL_COLOURS[c]), 2, CHANNELS[c], norm)
+            set_title(self.plot.getPlotItem(), f"{self.current}: spectral response ±1σ (α = {cal.alpha:g}, {cal.method})",
+                      "10pt")
+            shown = [(CHANNELS[c], cal, c, pg.mkColor(CHANNEL_COLOURS[c]), 2) for c in range(3)]
+        else:
+            set_title(self.plot.getPlotItem(), "", "10pt")
+        for k, (label, cal, c, colour, width) in enumerate(shown):
+            self._band(k).show(cal, c, colour, width, norm, comparing, self.bands.isChecked())
+        for band in self._bands[len(shown):]:
+            band.hide()
+        self.curves = {label: self._bands[k].curve for k, (label, *_rest) in enumerate(shown)}
+        labels = [label for label, *_rest in shown]
+        if labels != self._legend_labels:   # the legend is rebuilt only when what it names changes
+            self._legend_labels = labels
+            self.legend.clear()
+            for label, curve in self.curves.items():
+                self.legend.addItem(curve, label)
 
     def _in_group(self, cam: str) -> bool:
         group = self.group.currentText()
         filtered = bool(self.filters.get(cam))
         return group == "all cameras" or (group == "filtered cameras") == filtered
 
-    def _curve(self, cal: CameraCalibration, c: int, colour, width: float, label: str, norm: bool) -> None:
+
+class _Band:
+    """One response curve and its ±1σ band (two invisible bounds and the fill between them)."""
+
+    def __init__(self, plot):
+        self.upper = pg.PlotDataItem(pen=pg.mkPen(None))
+        self.lower = pg.PlotDataItem(pen=pg.mkPen(None))
+        self.fill = pg.FillBetweenItem(self.upper, self.lower)
+        self.curve = pg.PlotDataItem()
+        for item in (self.upper, self.lower, self.fill, self.curve):
+            plot.addItem(item)
+        self._style = None
+
+    def show(self, cal: CameraCalibration, c: int, colour, width: float, norm: bool, per_channel: bool,
+             bands: bool) -> None:
         wl = cal.wavelengths
-        peak = float(np.nanmax(cal.curves)) if norm else 1.0
-        if norm and self.mode.currentText() == "Compare cameras":
-            peak = float(np.nanmax(cal.curves[:, c]))
+        peak = float(np.nanmax(cal.curves[:, c] if per_channel else cal.curves)) if norm else 1.0
         peak = peak if peak > 0 else 1.0
         y, s = cal.curves[:, c] / peak, cal.uncertainty[:, c] / peak
-        if self.bands.isChecked():
+        style = (QColor(colour).name(), width)
+        if style != self._style:   # pens and brushes only when they change
+            self._style = style
             fill = QColor(colour)
             fill.setAlpha(60)
-            upper = pg.PlotDataItem(wl, y + s, pen=pg.mkPen(None))
-            lower = pg.PlotDataItem(wl, np.maximum(y - s, 0), pen=pg.mkPen(None))
-            self.plot.addItem(upper)
-            self.plot.addItem(lower)
-            self.plot.addItem(pg.FillBetweenItem(upper, lower, brush=pg.mkBrush(fill)))
-        item = self.plot.plot(wl, y, pen=pg.mkPen(colour, width=width), name=label)
-        self.curves[label] = item
+            self.fill.setBrush(pg.mkBrush(fill))
+            self.curve.setPen(pg.mkPen(colour, width=width))
+        self.curve.setData(wl, y)
+        if bands:
+            self.upper.setData(wl, y + s)
+            self.lower.setData(wl, np.maximum(y - s, 0))
+        for item, on in ((self.curve, True), (self.upper, bands), (self.lower, bands), (self.fill, bands)):
+            item.setVisible(on)
 
+    def hide(self) -> None:
+        for item in (self.upper, self.lower, self.fill, self.curve):
+            item.setVisible(False)

@@ -29,10 +29,59 @@ def make_app(argv: list[str] | None = None) -> QApplication:
         # inside json.loads). pyqtgraph's collector turns automatic collection off and collects
         # from a GUI-thread timer with the same generation thresholds; every 100 ms keeps each
         # collection small (a worker allocates few objects in that time).
-        from pyqtgraph.util.garbage_collector import GarbageCollector
-
-        _collector = GarbageCollector(interval=0.1)
+        _collector = GuiCollector(interval_ms=100)
     return app
+
+
+class GuiCollector:
+    """Python's cyclic garbage collection on the GUI thread, in steps that never hold it long.
+
+    As pyqtgraph's ``GarbageCollector``: automatic collection off, a 100 ms GUI-thread timer
+    collecting generation 0, 1 or 2 when their thresholds are passed. Unlike it, the objects a
+    full (generation-2) collection leaves alive are then frozen (``gc.freeze``): they are the
+    long-lived ones — modules, numba and colour-science tables, the windows — and a full
+    collection that walks them all again held the GUI thread 125-140 ms with the calibration
+    panel open (230,000 tracked objects), every few seconds. Frozen objects are still freed by
+    reference counting; only a reference cycle among them that becomes garbage later is kept
+    until :meth:`close` (the cost: memory, never a dangling object).
+    """
+
+    def __init__(self, interval_ms: int = 100):
+        import gc
+
+        from PySide6.QtCore import QTimer
+
+        self.threshold = gc.get_threshold()
+        gc.disable()
+        gc.freeze()   # what exists at start-up lives as long as the application
+        self._started = False
+        self.timer = QTimer()
+        self.timer.timeout.connect(self.check)
+        self.timer.start(interval_ms)
+
+    def check(self) -> None:
+        import gc
+
+        l0, l1, l2 = gc.get_count()
+        if l0 > self.threshold[0]:
+            gc.collect(0)
+            if l1 > self.threshold[1]:
+                gc.collect(1)
+                if l2 > self.threshold[2]:
+                    if self._started:
+                        gc.collect(2)
+                    # the first time only freezes: what start-up made (imports, kernels, windows)
+                    # lives as long as the application, and walking it took the 130 ms
+                    self._started = True
+                    gc.freeze()
+
+    def close(self) -> None:
+        """Collect everything, frozen objects too (at quit: its cost no longer matters)."""
+        import gc
+
+        self.timer.stop()
+        gc.unfreeze()
+        gc.collect()
 
 
 def run_gui(setup=None) -> int:

@@ -2,7 +2,10 @@
 
 ``os.replace`` is atomic on POSIX and Windows when source and target are on one file system,
 so a reader (or a crash) only ever sees the old file or the complete new one, never half of it.
-A failed write removes its temporary file and leaves the target untouched.
+A durable write flushes the file before the rename and the folder after it, so after a power cut
+the target is the new file or the old one. A failed write removes its temporary file and leaves
+the target untouched; a killed process can leave a ``.<name>.tmp-*`` file beside the target
+(never read as the target; safe to delete).
 """
 
 from __future__ import annotations
@@ -39,12 +42,29 @@ def atomic_path(target: str | Path, suffix: str | None = None, durable: bool = T
             with open(tmp_path, "rb+") as fh:
                 os.fsync(fh.fileno())
         os.replace(tmp_path, target)
+        if durable:
+            _sync_folder(target.parent)   # the rename itself survives a power cut
     except BaseException:
         try:
             tmp_path.unlink()
         except FileNotFoundError:
             pass
         raise
+
+
+def _sync_folder(folder: Path) -> None:
+    """fsync a folder's entry list (POSIX: makes a rename in it durable). Where a folder cannot
+    be opened for it (Windows), the rename is still atomic, only perhaps not yet on disk."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def write_bytes_atomic(target: str | Path, data: bytes) -> Path:

@@ -316,7 +316,7 @@ def test_manual_corners_clicked_on_a_chart_frame_are_stored(panel, qtbot, sessio
     assert store.manual_corners(session) == {}
 
 
-def test_report_has_every_camera_its_plots_and_the_thresholds(panel, qtbot, session, tmp_path):
+def test_report_has_every_camera_its_plots_and_the_thresholds(panel, qtbot, session, tmp_path, heartbeat):
     _open(panel, qtbot, session)
     panel.thresholds_editor.set_value("heldout_median_de", 0.8, 1.6)
     qtbot.waitUntil(lambda: panel.thresholds.heldout_median_de == pytest.approx((0.8, 1.6)), timeout=2000)
@@ -332,6 +332,7 @@ def test_report_has_every_camera_its_plots_and_the_thresholds(panel, qtbot, sess
 
     # the rendering's steps, from its first to the file's write (which restarts at 0)
     render = list(itertools.takewhile(lambda v: v != 0, itertools.dropwhile(lambda v: v == 0, steps)))
+    heartbeat.stop()   # what follows is the test reading a 2 MB file (C code holding the GIL: unsampled)
     assert len(render) >= 40 and render == sorted(render)         # a progress step per plot, in order
     text = out.read_text(encoding="utf-8")
     for i in range(1, 9):

@@ -139,6 +139,10 @@ def test_takes_go_into_the_open_session_with_counting_names(qtbot, main_window, 
         qtbot.mouseClick(panel.stop_take_button, Qt.MouseButton.LeftButton)
         qtbot.waitUntil(lambda: panel.runner.state.value == "idle", timeout=5000)
         qtbot.waitUntil(lambda e=expected: panel.take_name.text() != e, timeout=3000)
+    # the take records reach the manifest through the engine (its writer): wait for the second's
+    # stop to be written, however busy the machine (not a wall-clock limit: a hang guard)
+    qtbot.waitUntil(lambda: [t.stop is not None for t in load_manifest(tmp_path / "shoot")[0].takes] == [True, True],
+                    timeout=20000)
     m = load_manifest(tmp_path / "shoot")[0]
     assert [t.name for t in m.takes] == ["take-001", "take-002"] and panel.take_name.text() == "take-003"
     assert all(t.stop > t.start for t in m.takes) and m.rig_log == "rig-log.jsonl"

@@ -166,7 +166,11 @@ class CameraList(QTableView):
             self.select(current, emit=False)
 
     def fit_rows(self) -> None:
-        """At least the height that shows every row without scrolling (a rig has eight cameras)."""
+        """At least the height that shows every row without scrolling (a rig has eight cameras);
+        measured when the rows are new (re-measuring wrapped text at every refresh: 60 ms)."""
+        if getattr(self, "_fitted", None) == self.cameras:
+            return
+        self._fitted = list(self.cameras)
         self.resizeRowsToContents()
         h = self.horizontalHeader().height() + self.verticalHeader().length() + 2 * self.frameWidth() + 2
         self.setMinimumHeight(h)

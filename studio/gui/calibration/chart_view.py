@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 from PySide6.QtCore import QEvent, QPointF, QRectF, Qt, Signal
-from PySide6.QtGui import QColor, QFont, QLinearGradient, QPainter, QPen
+from PySide6.QtGui import QColor, QFont, QLinearGradient, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QSizePolicy, QToolTip, QVBoxLayout, QWidget
 
 from studio.calibration.result import CameraCalibration, Thresholds
@@ -68,12 +68,28 @@ class ChartCanvas(QWidget):
                   outliers: set[int], pending: set[str]) -> None:
         self.cal, self.chart, self.thresholds = cal, chart, thresholds
         self.outliers, self.pending = outliers, pending
+        self._picture = None
         if cal is None:
             self.rows_of, self.positions, self.rows, self.cols = [], [], 0, 0
         else:
             self.rows_of = [i for i, c in enumerate(cal.patches.chart) if c == chart]
             self.rows, self.cols, self.positions = chart_layout([cal.patches.name[i] for i in self.rows_of], chart)
+            self._colours()
         self.update()
+
+    def _colours(self) -> None:
+        """Every drawn patch's colours and text, once per calibration (computed per paint, with
+        ``PatchTable.used`` an ``np.isin`` per patch, a paint of the SG140 held the GUI thread
+        60-90 ms)."""
+        pt = self.cal.patches
+        used = pt.used
+        white = white_level(pt.observed[used], pt.neutral[used]) if used.any() else 1.0
+        captured, fitted = swatch_colours(pt.observed, white), swatch_colours(pt.predicted, white)
+        grade = self.grade = patch_grade(self.cal, self.thresholds)
+        grey = QColor("#3a3a3a")
+        self._cell = {i: (QColor(*captured[i]), QColor(*fitted[i]),
+                          de_colour(float(grade.values[i]), grade.pass_max, grade.fail_at) if used[i] else grey,
+                          bool(used[i]), grade.text(i), pt.flag[i], pt.key(i)) for i in self.rows_of}
 
     # -- geometry ----------------------------------------------------------------------------
     def _layout(self) -> None:
@@ -119,17 +135,32 @@ class ChartCanvas(QWidget):
 
     # -- painting ----------------------------------------------------------------------------
     def paintEvent(self, event) -> None:
+        """The chart from a cached picture (made again when the calibration, its state or the
+        size changes), the selection drawn over it."""
         p = QPainter(self)
+        key = (self.width(), self.height())
+        if getattr(self, "_picture", None) is None or self._picture[0] != key:
+            self._picture = (key, self._render())
+        p.drawPixmap(0, 0, self._picture[1])
+        if self.selected is not None and self.selected in self.rows_of and self._cells:
+            p.setRenderHint(QPainter.RenderHint.Antialiasing)
+            p.setPen(QPen(QColor("#3fd0ff"), 2.5))
+            for rect in self._cells[self.rows_of.index(self.selected)]:
+                p.drawRect(rect.adjusted(-3, -3, 3, 3))
+
+    def _render(self) -> QPixmap:
+        dpr = self.devicePixelRatioF()
+        pixmap = QPixmap(self.size() * dpr)
+        pixmap.setDevicePixelRatio(dpr)
+        pixmap.fill(QColor(BACKGROUND))
+        p = QPainter(pixmap)
         p.setRenderHint(QPainter.RenderHint.Antialiasing)
-        p.fillRect(self.rect(), QColor(BACKGROUND))
         self._layout()
         if not self._cells:
             p.setPen(QColor("#aaaaaa"))
             p.drawText(self.rect(), Qt.AlignmentFlag.AlignCenter, "no chart patches to show")
-            return
-        pt = self.cal.patches
-        white = white_level(pt.observed[pt.used], pt.neutral[pt.used]) if pt.used.any() else 1.0
-        captured, fitted = swatch_colours(pt.observed, white), swatch_colours(pt.predicted, white)
+            p.end()
+            return pixmap
         origins, grid_w, _ = self._grid
         p.setPen(QColor("#dddddd"))
         bold = QFont(self.font())
@@ -146,24 +177,24 @@ class ChartCanvas(QWidget):
         small = QFont(self.font())
         small.setPointSizeF(max(6.0, min(9.0, self._cells[0][0].height() * 0.22)))
         p.setFont(small)
-        grade = patch_grade(self.cal, self.thresholds)
-        self.grade = grade
+        white, dim = QColor("white"), QColor("#9a9a9a")
         for k, (left, right) in enumerate(self._cells):
             i = self.rows_of[k]
+            captured, fitted, graded, used, text, _flag, _key = self._cell[i]
             half = QRectF(left.x(), left.y(), left.width() / 2, left.height())
-            p.fillRect(half, QColor(*captured[i]))
-            p.fillRect(half.translated(left.width() / 2, 0), QColor(*fitted[i]))
-            value = float(grade.values[i])
-            used = bool(pt.used[i])
-            p.fillRect(right, de_colour(value, grade.pass_max, grade.fail_at) if used else QColor("#3a3a3a"))
+            p.fillRect(half, captured)
+            p.fillRect(half.translated(left.width() / 2, 0), fitted)
+            p.fillRect(right, graded)
             if right.height() > 14:
-                p.setPen(QColor("white") if used else QColor("#9a9a9a"))
-                p.drawText(right, Qt.AlignmentFlag.AlignCenter, grade.text(i))
+                p.setPen(white if used else dim)
+                p.drawText(right, Qt.AlignmentFlag.AlignCenter, text)
             self._decorate(p, i, left, right)
         self._legend(p, 14.0, self.height() - LEGEND_H + 4, self.width() - 28.0)
+        p.end()
+        return pixmap
 
     def _decorate(self, p: QPainter, i: int, left: QRectF, right: QRectF) -> None:
-        flag, key = self.cal.patches.flag[i], self.cal.patches.key(i)
+        flag, key = self._cell[i][5], self._cell[i][6]
         for rect in (left, right):
             if flag == "excluded":
                 p.setPen(QPen(QColor("#d0d0d0"), 1.5))
@@ -184,9 +215,6 @@ class ChartCanvas(QWidget):
             if key in self.pending:
                 p.setPen(QPen(QColor("white"), 1.5, Qt.PenStyle.DashLine))
                 p.drawRect(rect.adjusted(-2.5, -2.5, 2.5, 2.5))
-            if i == self.selected:
-                p.setPen(QPen(QColor("#3fd0ff"), 2.5))
-                p.drawRect(rect.adjusted(-3, -3, 3, 3))
 
     def _legend(self, p: QPainter, x: float, y: float, w: float) -> None:
         g_ = self.grade
@@ -277,9 +305,10 @@ class ChartView(QWidget):
         chart = self.chart_box.currentText()
         self.canvas.set_chart(cal, chart, thresholds, outliers, pending)
         if cal is not None and chart:
-            rows = [i for i, c in enumerate(cal.patches.chart) if c == chart]
-            used = [i for i in rows if cal.patches.used[i]]
-            grade = patch_grade(cal, thresholds)
+            rows = self.canvas.rows_of
+            in_use = cal.patches.used   # (an np.isin: once, not per patch)
+            used = [i for i in rows if in_use[i]]
+            grade = self.canvas.grade
             v = grade.values[used] * grade.scale
             text = (f"{len(used)}/{len(rows)} patches used · held-out {grade.name} median {np.median(v):.2f}{grade.unit}, "
                     f"max {v.max():.2f}{grade.unit}" if used else f"no used patches on {chart}")

@@ -307,14 +307,15 @@ class CalibrationPanel(QWidget):
         pending = self.pending()
         plots = self.model.plots.get(self.camera) if cal is not None else None   # arrays made in the engine
         self.chart_view.set_calibration(cal, self.thresholds, outliers, pending)
-        self.patch_table.set_calibration(cal, outliers, pending, plots.patches if plots else None)
         self.stats_view.set_calibration(cal)
         self.review_box.show_review(self.camera, cal.review if cal is not None else None)
         self._update_buttons()
-        # the plots follow, a part of one per event-loop turn (all at once held the GUI thread
+        # the patch table and the plots follow, a part per step (all at once held the GUI thread
         # 0.15-0.6 s): ``views_drawn`` when the last is in
         thresholds, cals, camera = self.thresholds, self.cals, self.camera
-        self._stages = [(self.response_plot, lambda: self.response_plot.set_data(cals, camera, self.filters())),
+        self._stages = [(self.patch_table, lambda: self.patch_table.set_calibration(
+                            cal, outliers, pending, plots.patches if plots else None)),
+                        (self.response_plot, lambda: self.response_plot.set_data(cals, camera, self.filters())),
                         *((self.tone_plot, f) for f in self.tone_plot.stages(cal, thresholds, plots.tone if plots else None)),
                         *((self.residual_plot, f) for f in self.residual_plot.stages(
                             cal, thresholds, plots.residuals if plots else None))]
@@ -342,8 +343,8 @@ class CalibrationPanel(QWidget):
         if self.thresholds_editor.thresholds() != thresholds:
             self.thresholds_editor.set_thresholds(thresholds)
         self._refresh_checks()
-        if self.camera in self.cals:   # the views in the next event-loop turn
-            QTimer.singleShot(0, self, lambda: self._show_camera() if self.thresholds is thresholds else None)
+        if self.camera in self.cals:   # the views in a step of their own
+            QTimer.singleShot(STAGE_GAP_MS, self, lambda: self._show_camera() if self.thresholds is thresholds else None)
 
     def save_thresholds(self, thresholds: Thresholds | None = None) -> None:
         """Store the thresholds in the session (``thresholds_saved`` when written)."""

@@ -47,6 +47,9 @@ def heartbeat(request, qtbot):
     more than 50 ms at a time (busy, or waiting in studio code) while the test ran."""
     from heartbeat import Heartbeat
 
+    from gui_support import free_closed_widgets
+
+    free_closed_widgets(qtbot)   # earlier tests' closed windows are destroyed now, not during this one
     beat = request.node._heartbeat = Heartbeat(request.node.nodeid).start()
     yield beat
     _check_heartbeat(beat, request.node.get_closest_marker("heartbeat_report_only") is not None)
@@ -65,7 +68,10 @@ def main_window(qtbot, studio_settings, request):
     window.show()
     qtbot.waitExposed(window)
     qtbot.wait(50)   # the first paint belongs to opening the window, not to the test
+    from gui_support import free_closed_widgets
     from heartbeat import Heartbeat
+
+    free_closed_widgets(qtbot)   # earlier tests' closed windows are destroyed now, not during this one
 
     beat = window.heartbeat = request.node._heartbeat = Heartbeat(request.node.nodeid).start()
     yield window
@@ -73,6 +79,9 @@ def main_window(qtbot, studio_settings, request):
         _check_heartbeat(beat, request.node.get_closest_marker("heartbeat_report_only") is not None)
     finally:
         window.close()
+        from gui_support import free_closed_widgets
+
+        free_closed_widgets(qtbot)
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)

@@ -10,3 +10,12 @@ def open_session(window, qtbot, path, timeout=20000) -> bool:
     window.open_session(path)
     qtbot.waitUntil(lambda: bool(outcome), timeout=timeout)
     return outcome[0]
+
+
+def free_closed_widgets(qtbot) -> None:
+    """Destroy what a test closed now, in its teardown: left to the next collection, a closed
+    main window's Qt objects were destroyed inside the next test (320 ms of its GUI thread)."""
+    from studio.gui.app import collect_garbage
+
+    qtbot.wait(1)   # deleteLater runs
+    collect_garbage()

@@ -43,7 +43,7 @@ class GuiCollector:
     collection that walks them all again held the GUI thread 125-140 ms with the calibration
     panel open (230,000 tracked objects), every few seconds. Frozen objects are still freed by
     reference counting; only a reference cycle among them that becomes garbage later is kept
-    until :meth:`close` (the cost: memory, never a dangling object).
+    until :meth:`collect_all` (the cost: memory, never a dangling object).
     """
 
     def __init__(self, interval_ms: int = 100):
@@ -75,13 +75,22 @@ class GuiCollector:
                     self._started = True
                     gc.freeze()
 
-    def close(self) -> None:
-        """Collect everything, frozen objects too (at quit: its cost no longer matters)."""
+    def collect_all(self) -> None:
+        """Collect everything, frozen objects too, then freeze what is left: for a moment when
+        a long GUI-thread pause does not matter (a window closed, quitting). A closed window's
+        Qt objects are destroyed here, instead of in whatever collection comes next (a main
+        window's took 320 ms)."""
         import gc
 
-        self.timer.stop()
         gc.unfreeze()
         gc.collect()
+        gc.freeze()
+
+
+def collect_garbage() -> None:
+    """:meth:`GuiCollector.collect_all` of the application's collector (if it has one)."""
+    if _collector is not None:
+        _collector.collect_all()
 
 
 def run_gui(setup=None) -> int:

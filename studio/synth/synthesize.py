@@ -177,6 +177,8 @@ def _not_synthetic(out: Path) -> str:
         source = data.get("source") if isinstance(data, dict) else None
         return source.get("kind") if isinstance(source, dict) else None
 
+    if out.exists() and not out.is_dir():
+        return f"{out} is a file, not a folder"
     if (out / MANIFEST_NAME).exists():
         return f"{out} is itself a session folder ({kind(out / MANIFEST_NAME) or 'unknown'} source)"
     session, truth = out / "session", out / "truth"

@@ -27,8 +27,9 @@ from studio.calibration import store
 from studio.calibration.pipeline import resolve
 from tests.gui.calibration_data import BAD_CAMERA, CORRUPTED, chart_corners, make_calibrated_session
 
-# The review panel draws 7 pyqtgraph views per camera: its stalls (50-130 ms of GUI thread left,
-# see the heartbeat summary) are measured and listed, not yet enforced.
+# The review panel draws 7 pyqtgraph views per camera, a part per step (docs/app.md): idle, each
+# step is 20-45 ms of GUI thread; at load average 8-10 the heartbeat still sees 50-150 ms bursts,
+# so it measures and lists them here, not yet enforced.
 pytestmark = [pytest.mark.gui, pytest.mark.heartbeat_report_only]
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 
@@ -68,6 +69,9 @@ def window(qtbot):
     w = Window()
     yield w
     w.engine.shutdown(cancel=True, timeout=10)
+    from gui_support import free_closed_widgets
+
+    free_closed_widgets(qtbot)
 
 
 def _panel(qtbot, window, solver=None):   # None: the panel's default, the pipeline's resolve
@@ -324,8 +328,8 @@ def test_report_has_every_camera_its_plots_and_the_thresholds(panel, qtbot, sess
     with qtbot.waitSignal(panel.resolved, timeout=30000):
         panel.toggle_patch("colorchecker24/orange")
     out = tmp_path / "reports" / "review.html"
-    steps = []                                                    # drawn one plot per event-loop turn:
-    panel.progress.valueChanged.connect(lambda v: steps.append(v))   # the heartbeat holds each < 50 ms
+    steps = []                                                    # drawn a plot part per step: the
+    panel.progress.valueChanged.connect(lambda v: steps.append(v))   # heartbeat holds each < 50 ms
     with qtbot.waitSignal(panel.report_written, timeout=60000):
         panel.export_report(out)
     import itertools
@@ -333,7 +337,7 @@ def test_report_has_every_camera_its_plots_and_the_thresholds(panel, qtbot, sess
     # the rendering's steps, from its first to the file's write (which restarts at 0)
     render = list(itertools.takewhile(lambda v: v != 0, itertools.dropwhile(lambda v: v == 0, steps)))
     heartbeat.stop()   # what follows is the test reading a 2 MB file (C code holding the GIL: unsampled)
-    assert len(render) >= 40 and render == sorted(render)         # a progress step per plot, in order
+    assert len(render) >= 3 and render == sorted(render)          # progress shown as it rendered, in order
     text = out.read_text(encoding="utf-8")
     for i in range(1, 9):
         assert f"<section id='cam{i}'>" in text

@@ -105,6 +105,10 @@ def test_synth_force_never_replaces_a_real_capture_session(tmp_path, capsys):
     # the session folder itself given as --out: refused too (synth would nest a shoot in it)
     assert main(["synth", "--out", str(out / "session"), *FAST, "--force"]) == 2
     assert "is itself a session folder" in capsys.readouterr().err
+    # --out naming a file: refused before any work
+    (tmp_path / "a-file").write_text("x")
+    assert main(["synth", "--out", str(tmp_path / "a-file"), *FAST]) == 2
+    assert "is a file" in capsys.readouterr().err and (tmp_path / "a-file").read_text() == "x"
     # what the virtual rig made is still replaced with --force
     fake = tmp_path / "virtual"
     assert main(["synth", "--out", str(fake), *FAST]) == 0

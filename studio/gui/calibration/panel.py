@@ -48,6 +48,7 @@ TITLE = "Calibration review"
 #: the next started this long after it ended: the event loop goes idle in between (input handled,
 #: other timers run), so no burst of GUI-thread work is more than one part and its paint
 STAGE_GAP_MS = 15
+PROGRESS_MS = 150   # the progress bar follows a job this often at most
 #: the banner's text on its own background, legible whatever the window's palette
 BANNER_STYLES = {kind: f"QLabel {{ background:{bg}; color:{fg}; border-radius:3px; padding:4px 8px; }}"
                  for kind, (bg, fg) in {"info": ("#2d333b", "#e6edf3"), "ok": ("#12361f", "#9be9b8"),
@@ -88,6 +89,10 @@ class CalibrationPanel(QWidget):
         self._jobs: dict[str, object] = {}      # slot ("resolve" / "io") → running JobBridge
         self._report = None                     # (path, snapshot, image generator) while rendering
         self._frame_next: tuple[str, str] | None = None   # chart frame asked for while busy
+        self._pending_progress: tuple[float, str] | None = None
+        self._progress_timer = QTimer(self)
+        self._progress_timer.setSingleShot(True)
+        self._progress_timer.timeout.connect(self._apply_progress)
         self._report_timer = QTimer(self)   # one report plot per step, STAGE_GAP_MS after the last ended
         self._report_timer.setSingleShot(True)
         self._report_timer.timeout.connect(self._report_step)
@@ -497,8 +502,7 @@ class CalibrationPanel(QWidget):
         path, (cals, thresholds, _filters, cameras), gen = self._report
         try:
             fraction, message = next(gen)
-            self.progress.setValue(int(fraction * 900))
-            self.progress.setFormat(f"{message}  %p%")
+            self._progress_later(fraction * 0.9, f"{message}  %p%")
             self._report_timer.start(STAGE_GAP_MS)
             return
         except StopIteration as stop:
@@ -552,10 +556,8 @@ class CalibrationPanel(QWidget):
             return
         bridge = self.window.engine_bridge.create(fn, *args, name=name)
         self._jobs[slot] = bridge
-        self.progress.setValue(0)
-        self.progress.setFormat(f"{name}: %p%")
-        bridge.progressed.connect(lambda f, m: (self.progress.setValue(int(f * 1000)),
-                                                self.progress.setFormat(f"{m or name}  %p%")))
+        self._show_progress(0.0, f"{name}: %p%")
+        bridge.progressed.connect(lambda f, m: self._progress_later(f, f"{m or name}  %p%"))
         bridge.finished.connect(lambda value: self._job_ended(slot, bridge, on_done, value))
         bridge.failed.connect(lambda msg, tb: self._job_ended(slot, bridge, None, None, f"{name} failed: {msg}", tb))
         bridge.cancelled.connect(lambda: self._job_ended(slot, bridge, None, None, cancelled=name))
@@ -568,18 +570,17 @@ class CalibrationPanel(QWidget):
         nxt = self.model.resolve_ended(None) if slot == "resolve" and (error or cancelled) else None
         self._update_buttons()
         if error:
-            self.progress.setFormat("failed")
+            self._show_progress(self.progress.value() / 1000, "failed")
             self._fail(error, details)
             if slot == "resolve":   # show the stored state again: the failed exclusions stay pending
                 self._show_camera()
         elif cancelled:
-            self.progress.setFormat(f"{cancelled} cancelled")
+            self._show_progress(self.progress.value() / 1000, f"{cancelled} cancelled")
             self._set_message(f"{cancelled} cancelled; nothing was saved.", "warn")
             if slot == "resolve":
                 self._show_camera()
         else:
-            self.progress.setValue(1000)
-            self.progress.setFormat(f"{bridge.job.name}: done in {bridge.job.elapsed:.2f} s")
+            self._show_progress(1.0, f"{bridge.job.name}: done in {bridge.job.elapsed:.2f} s")
             try:
                 on_done(value)
             except Exception as exc:  # noqa: BLE001 — a slot must never take the GUI down; say what went wrong
@@ -592,6 +593,25 @@ class CalibrationPanel(QWidget):
             camera, chart = self._frame_next
             self._frame_next = None
             self.load_chart_frame(camera, chart)
+
+    def _show_progress(self, fraction: float, text: str) -> None:
+        self._progress_timer.stop()
+        self._pending_progress = None
+        if self.progress.value() != int(fraction * 1000):
+            self.progress.setValue(int(fraction * 1000))
+        if self.progress.format() != text:
+            self.progress.setFormat(text)
+
+    def _progress_later(self, fraction: float, text: str) -> None:
+        """Show a job's progress at most every PROGRESS_MS: a QProgressBar repaints itself at
+        once on every change (5-8 ms each), and a step reports dozens of them."""
+        self._pending_progress = (fraction, text)
+        if not self._progress_timer.isActive():
+            self._progress_timer.start(PROGRESS_MS)
+
+    def _apply_progress(self) -> None:
+        if self._pending_progress is not None:
+            self._show_progress(*self._pending_progress)
 
     def _update_buttons(self) -> None:
         have = self.camera in self.cals

@@ -9,7 +9,6 @@ per camera held the GUI thread 100-180 ms."""
 
 from __future__ import annotations
 
-import numpy as np
 import pyqtgraph as pg
 
 from studio.app.review_plots import ToneArrays, tone_arrays

@@ -9,9 +9,8 @@ set on an item re-measured the table: 70-230 ms of GUI thread per selection or t
 from __future__ import annotations
 
 from PySide6.QtCore import QAbstractTableModel, QModelIndex, Qt, Signal
-from PySide6.QtGui import QBrush, QColor, QFont, QPen
-from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QStyle, QStyledItemDelegate, QStyleOptionViewItem,
-                               QTableView)
+from PySide6.QtGui import QBrush, QColor, QFont
+from PySide6.QtWidgets import QAbstractItemView, QHeaderView, QTableView
 
 from studio.calibration.review import CHECKS, CameraChecks
 from studio.gui.calibration.style import badge_colour
@@ -24,23 +23,6 @@ _ROOT = QModelIndex()
 _CENTRE = int(Qt.AlignmentFlag.AlignCenter)
 _WHITE = QBrush(QColor("white"))
 _MARK = QBrush(QColor("#3fd0ff"))
-
-
-class _KeepColoursDelegate(QStyledItemDelegate):
-    """Paints selected cells as unselected ones (badge colours stay) with a frame above and below."""
-
-    def paint(self, painter, option, index) -> None:
-        opt = QStyleOptionViewItem(option)
-        selected = bool(opt.state & QStyle.StateFlag.State_Selected)
-        opt.state &= ~QStyle.StateFlag.State_Selected
-        super().paint(painter, opt, index)
-        if selected:
-            painter.save()
-            painter.setPen(QPen(QColor("#1f8fcf"), 3))
-            r = opt.rect
-            painter.drawLine(r.topLeft(), r.topRight())
-            painter.drawLine(r.bottomLeft(), r.bottomRight())
-            painter.restore()
 
 
 class CameraModel(QAbstractTableModel):
@@ -130,8 +112,11 @@ class CameraList(QTableView):
         super().__init__(parent)
         self.table = CameraModel(self)
         self.setModel(self.table)
-        self.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
-        self.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+        # no selection highlight (it would hide the badge colours): the current row — clicked or
+        # reached with the arrow keys — is the camera under review, marked in its camera cell by
+        # the model. (A Python delegate that kept the colours under a selection repainted every
+        # cell through Python: 20-60 ms a paint.)
+        self.setSelectionMode(QAbstractItemView.SelectionMode.NoSelection)
         self.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.verticalHeader().setVisible(False)
         self.verticalHeader().setMinimumSectionSize(24)
@@ -142,11 +127,8 @@ class CameraList(QTableView):
         header.setDefaultAlignment(Qt.AlignmentFlag.AlignCenter | Qt.AlignmentFlag.AlignVCenter)
         header.setFixedHeight(40)
         self.checks: dict[str, CameraChecks | None] = {}
-        self.selectionModel().selectionChanged.connect(self._selected)
+        self.selectionModel().currentRowChanged.connect(lambda _now, _before: self._selected())
         self._quiet = False
-        # the selected row keeps its badge colours (a selection fill would hide them); the camera
-        # cell of the selected row is marked instead
-        self.setItemDelegate(_KeepColoursDelegate(self))
 
     @property
     def cameras(self) -> list[str]:
@@ -187,13 +169,13 @@ class CameraList(QTableView):
         return self.table.index(self.cameras.index(camera), col).data(BADGE_ROLE)
 
     def current_camera(self) -> str | None:
-        rows = self.selectionModel().selectedRows() if self.selectionModel() else []
-        return self.cameras[rows[0].row()] if rows else None
+        row = self.currentIndex().row()
+        return self.cameras[row] if 0 <= row < len(self.cameras) else None
 
     def select(self, camera: str, emit: bool = True) -> None:
         self._quiet = not emit
         try:
-            self.selectRow(self.cameras.index(camera))
+            self.setCurrentIndex(self.table.index(self.cameras.index(camera), 0))
         finally:
             self._quiet = False
         self.table.mark(camera)

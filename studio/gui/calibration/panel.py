@@ -312,13 +312,13 @@ class CalibrationPanel(QWidget):
         pending = self.pending()
         plots = self.model.plots.get(self.camera) if cal is not None else None   # arrays made in the engine
         self.chart_view.set_calibration(cal, self.thresholds, outliers, pending)
-        self.stats_view.set_calibration(cal)
         self.review_box.show_review(self.camera, cal.review if cal is not None else None)
         self._update_buttons()
         # the patch table and the plots follow, a part per step (all at once held the GUI thread
         # 0.15-0.6 s): ``views_drawn`` when the last is in
         thresholds, cals, camera = self.thresholds, self.cals, self.camera
-        self._stages = [(self.patch_table, lambda: self.patch_table.set_calibration(
+        self._stages = [(self.stats_view, lambda: self.stats_view.set_calibration(cal)),
+                        (self.patch_table, lambda: self.patch_table.set_calibration(
                             cal, outliers, pending, plots.patches if plots else None)),
                         (self.response_plot, lambda: self.response_plot.set_data(cals, camera, self.filters())),
                         *((self.tone_plot, f) for f in self.tone_plot.stages(cal, thresholds, plots.tone if plots else None)),

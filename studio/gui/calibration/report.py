@@ -95,6 +95,7 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
         for c, name in enumerate(CHANNELS):
             response.compare(c, "all cameras", normalise=True)
             yield done / total, f"report: {name} channel of every camera"
+            response.flush_legend()
             comparison[f"{name} channel of every camera (normalised)"] = grab_rgb(response, part=response.plot)
             done += 1
             yield done / total, f"report: {name} channel of every camera"
@@ -104,6 +105,7 @@ def render_images(cals: dict[str, CameraCalibration], thresholds: Thresholds, fi
             images = per_camera.setdefault(cam, {})
             response.set_data(cals, cam, filters)
             yield done / total, f"report: {cam} response"
+            response.flush_legend()
             images["Spectral response ±1σ"] = grab_rgb(response, part=response.plot)
             done += 1
             yield done / total, f"report: {cam} response"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
+from PySide6.QtCore import QTimer
 from PySide6.QtGui import QColor
 from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QVBoxLayout, QWidget
 
@@ -23,6 +24,7 @@ from studio.gui.calibration.style import BACKGROUND, CHANNEL_COLOURS, CHANNELS
 
 MODES = ("This camera", "Compare cameras")
 PREMADE_CURVES = 8   # the rig's cameras
+LEGEND_DELAY_MS = 15
 GROUPS = ("all cameras", "clear cameras", "filtered cameras")
 
 
@@ -65,6 +67,7 @@ class ResponsePlot(QWidget):
         self.curves: dict[str, pg.PlotDataItem] = {}   # drawn curves by label (for tests)
         self._bands: list[_Band] = []
         self._legend_labels: list[str] = []
+        self._legend_shown: list[str] = []
         self.build = self._build()
         if not deferred:
             for _ in self.build:
@@ -144,11 +147,23 @@ class ResponsePlot(QWidget):
             band.hide()
         self.curves = {label: self._bands[k].curve for k, (label, *_rest) in enumerate(shown)}
         labels = [label for label, *_rest in shown]
-        if labels != self._legend_labels:   # the legend is rebuilt only when what it names changes
-            self._legend_labels = labels
-            self.legend.clear()
-            for label, curve in self.curves.items():
-                self.legend.addItem(curve, label)
+        if labels != self._legend_labels:   # the legend is rebuilt only when what it names changes,
+            self._legend_labels = labels    # in a step of its own (rows of text: 20-40 ms)
+            QTimer.singleShot(LEGEND_DELAY_MS, self, lambda curves=dict(self.curves): self._legend(curves))
+
+    def flush_legend(self) -> None:
+        """Rebuild the legend now if a redraw left it to a later step (the report, before its
+        picture is taken)."""
+        if self._legend_shown != self._legend_labels:
+            self._legend(dict(self.curves))
+
+    def _legend(self, curves: dict) -> None:
+        if list(curves) != self._legend_labels or self._legend_shown == self._legend_labels:
+            return   # a newer redraw names other curves (its own rebuild follows), or done already
+        self._legend_shown = list(self._legend_labels)
+        self.legend.clear()
+        for label, curve in curves.items():
+            self.legend.addItem(curve, label)
 
     def _in_group(self, cam: str) -> bool:
         group = self.group.currentText()

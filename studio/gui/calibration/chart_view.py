@@ -20,7 +20,7 @@ from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QSizePolicy, QTool
 
 from studio.calibration.result import CameraCalibration, Thresholds
 from studio.calibration.review import patch_grade
-from studio.gui.calibration.style import BACKGROUND, de_colour, swatch_colours, white_level
+from studio.gui.calibration.style import BACKGROUND, de_colour, de_colours, swatch_colours, white_level
 
 TITLE_H = 22
 LEGEND_H = 26
@@ -86,9 +86,10 @@ class ChartCanvas(QWidget):
         white = white_level(pt.observed[used], pt.neutral[used]) if used.any() else 1.0
         captured, fitted = swatch_colours(pt.observed, white), swatch_colours(pt.predicted, white)
         grade = self.grade = patch_grade(self.cal, self.thresholds)
+        graded = de_colours(grade.values, grade.pass_max, grade.fail_at)
         grey = QColor("#3a3a3a")
-        self._cell = {i: (QColor(*captured[i]), QColor(*fitted[i]),
-                          de_colour(float(grade.values[i]), grade.pass_max, grade.fail_at) if used[i] else grey,
+        self._cell = {i: (QColor(*map(int, captured[i])), QColor(*map(int, fitted[i])),
+                          QColor(*map(int, graded[i])) if used[i] else grey,
                           bool(used[i]), grade.text(i), pt.flag[i], pt.key(i)) for i in self.rows_of}
 
     # -- geometry ----------------------------------------------------------------------------

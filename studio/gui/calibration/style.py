@@ -37,6 +37,16 @@ def de_colour(value: float, pass_max: float, fail_at: float) -> QColor:
     return QColor(stops[-1][1])
 
 
+def de_colours(values: np.ndarray, pass_max: float, fail_at: float) -> np.ndarray:
+    """:func:`de_colour` of many values at once: (N,) → (N, 3) uint8 RGB (NaN: grey)."""
+    v = np.asarray(values, float)
+    stops = np.array([[0x2e, 0x9d, 0x57], [0xd9, 0xc2, 0x1e], [0xd6, 0x45, 0x41]], float)
+    xs = [0.0, pass_max, max(fail_at, pass_max + 1e-12)]
+    rgb = np.stack([np.interp(np.nan_to_num(v, nan=0.0), xs, stops[:, c]) for c in range(3)], axis=-1)
+    rgb[~np.isfinite(v)] = [0x6b, 0x6b, 0x6b]   # BADGE_COLOURS["none"]
+    return np.round(rgb).astype(np.uint8)
+
+
 def swatch_colours(linear: np.ndarray, white: float) -> np.ndarray:
     """(J, 3) linear white-balanced camera values → (J, 3) uint8 display RGB.
 

@@ -32,6 +32,15 @@ def _collect_on_the_gui_thread() -> None:
     _collector = GuiThreadCollector()
 
 
+def collect_garbage() -> None:
+    """A full collection now, on the GUI thread: for moments when a pause does not matter (a
+    window closed, a test about to measure) — a closed main window's Qt objects are destroyed
+    here instead of in whatever collection comes next (one took 320 ms)."""
+    import gc
+
+    gc.collect()
+
+
 def run_gui(setup=None) -> int:
     """Open the main window, call ``setup(window)`` if given, and run the event loop."""
     from studio.gui.main_window import MainWindow

@@ -3,7 +3,6 @@ to sim:// and to the real firmware in simavr; an unplug shows as a fault and rec
 
 from __future__ import annotations
 
-import time
 
 import pytest
 from PySide6.QtCore import Qt
@@ -37,10 +36,10 @@ def test_lights_take_shortcuts_and_unplug_on_sim(qtbot, main_window, panel, sim_
     assert panel.start_take_button.isEnabled() and "firmware 1.0.0-sim" in panel.detail_label.text()
     assert panel.connection.badge.text() == "SIMULATOR"           # nobody shoots on sim:// by mistake
 
-    # the port answers 150 ms late: clicks must still return at once
-    t = time.perf_counter()
+    # the port answers 150 ms late: a click must not wait for it — the heartbeat of the
+    # main_window fixture fails the test if the GUI thread waited in studio code (or ran > 50 ms);
+    # the command itself goes out on the client's own thread
     qtbot.mouseClick(panel.light_buttons[3], Qt.MouseButton.LeftButton)
-    assert time.perf_counter() - t < 0.1
     qtbot.waitUntil(lambda: dev.snapshot()["lights"] == 0b100, timeout=3000)
     qtbot.waitUntil(lambda: panel.light_buttons[3].isChecked(), timeout=3000)
     qtbot.mouseClick(panel.all_on, Qt.MouseButton.LeftButton)
@@ -140,9 +139,10 @@ def test_takes_go_into_the_open_session_with_counting_names(qtbot, main_window, 
         qtbot.mouseClick(panel.stop_take_button, Qt.MouseButton.LeftButton)
         qtbot.waitUntil(lambda: panel.runner.state.value == "idle", timeout=5000)
         qtbot.waitUntil(lambda e=expected: panel.take_name.text() != e, timeout=3000)
-    # each take's stop is written into the manifest in the engine, after the runner is idle
+    # the take records reach the manifest through the engine (its writer): wait for the second's
+    # stop to be written, however busy the machine (not a wall-clock limit: a hang guard)
     qtbot.waitUntil(lambda: [t.stop is not None for t in load_manifest(tmp_path / "shoot")[0].takes] == [True, True],
-                    timeout=10000)
+                    timeout=20000)
     m = load_manifest(tmp_path / "shoot")[0]
     assert [t.name for t in m.takes] == ["take-001", "take-002"] and panel.take_name.text() == "take-003"
     assert all(t.stop > t.start for t in m.takes) and m.rig_log == "rig-log.jsonl"

@@ -21,6 +21,30 @@ def qapp():
     return make_app()
 
 
+@pytest.fixture(scope="session")
+def stereo_shoot(tmp_path_factory):
+    """The reconstruction's tiny virtual shoot (tests/stereo_shoot.py; ≈ 20 s, once per run)."""
+    from stereo_shoot import render_shoot
+
+    return render_shoot(tmp_path_factory.mktemp("stereo-shoot"))
+
+
+@pytest.fixture(scope="session")
+def calibrated_stereo_shoot(stereo_shoot, tmp_path_factory):
+    """A copy of it, synchronised, with the true cameras as its geometric calibration."""
+    from stereo_shoot import calibrate_copy
+
+    return calibrate_copy(stereo_shoot, tmp_path_factory.mktemp("calibrated-shoot"))
+
+
+@pytest.fixture(scope="session")
+def reconstructed_stereo_shoot(calibrated_stereo_shoot, tmp_path_factory):
+    """Another copy, with the take's first three flashes reconstructed into the session."""
+    from stereo_shoot import reconstruct_copy
+
+    return reconstruct_copy(calibrated_stereo_shoot, tmp_path_factory.mktemp("reconstructed-shoot"))
+
+
 @pytest.fixture
 def studio_settings(tmp_path):
     """A QSettings stored in a temporary INI file, so tests never touch the user's layout."""

@@ -23,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
+from studio.reconstruct.artifacts import SUMMARY_KIND
+
 __all__ = ["StepSpec", "StepStatus", "StepBoard", "STEPS", "register", "subjects", "session_status"]
 
 PER = ("camera", "pair", "take", "session")
@@ -146,3 +148,16 @@ register(StepSpec("calibrate radiometric", "Radiometric calibration", "camera", 
                   state=lambda a: ("done", f"{a.params.get('method', '')}, α = {a.params.get('alpha', 0):.3g}")))
 register(StepSpec("review radiometric", "Calibration review", "camera", "radiometric-calibration",
                   command="the calibration review panel, or studio calibrate review", state=_review))
+
+
+
+def _reconstruction(artifact):
+    p = artifact.params
+    detail = f"{p.get('flashes', 0)} flashes, {p.get('triangles', 0):,} triangles"
+    if p.get("problems"):
+        return "attention", detail + f"; {p['problems']} problem(s): see studio reconstruct's summary"
+    return "done", detail
+
+
+register(StepSpec("reconstruct", "Reconstruction (meshes per flash)", "take", SUMMARY_KIND,
+                  command="studio reconstruct SESSION --take TAKE", state=_reconstruction))

@@ -14,7 +14,8 @@ import sys
 from studio import __version__
 
 # Order = order in ``studio --help``.
-_SUBCOMMANDS = ["gui", "chromophores", "skin", "filters", "calibrate", "sync", "rig", "synth", "demo"]
+_SUBCOMMANDS = ["gui", "chromophores", "skin", "filters", "calibrate", "sync", "reconstruct", "rig", "synth",
+                "demo"]
 
 
 class CliError(Exception):

@@ -24,7 +24,7 @@ from studio.engine import Engine
 from studio.gui.bridge import EngineBridge
 from studio.gui.panels import PANELS, PanelSpec
 
-LAYOUT_VERSION = 2  # bump when panels change so a stale saved layout is ignored, not misapplied
+LAYOUT_VERSION = 3  # bump when panels change so a stale saved layout is ignored, not misapplied
 
 
 class _PanelScroll(QScrollArea):

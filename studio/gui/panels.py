@@ -45,6 +45,8 @@ PANELS: list[PanelSpec] = [
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+3", tab_with="inspector"),
     PanelSpec("browser", "Session browser", "studio.gui.browser:SessionBrowser",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+4", tab_with="inspector"),
+    PanelSpec("viewer", "Stereo and mesh viewer", "studio.gui.viewer.panel:ViewerPanel",
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+5", tab_with="inspector"),
 ]
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from studio.reconstruct.rectify import Rectification
 
-__all__ = ["mesh_depth_errors", "covisible_in_camera", "face_region", "TruthView", "truth_view", "disparity_errors", "error_stats", "points_depth_errors",
+__all__ = ["TruthErrors", "truth_errors_for", "rig_to_truth", "mesh_depth_errors", "covisible_in_camera", "face_region", "TruthView", "truth_view", "disparity_errors", "error_stats", "points_depth_errors",
            "true_disparity", "covisible"]
 
 
@@ -216,3 +216,84 @@ def mesh_depth_errors(gt, take: str, flash: int, vertices: np.ndarray, faces: np
     errors = np.concatenate(out_err) if out_err else np.zeros(0)
     return {"errors": errors, "coverage": n_hit / max(n_face, 1), "per_camera": per_cam,
             **{k: v for k, v in error_stats(errors).items()}}
+
+
+def rig_to_truth(cameras: dict, truth_cameras: dict) -> tuple[np.ndarray, np.ndarray, float]:
+    """The rigid motion (R, t) with ``X_truth = R · X_rig + t`` that takes the calibration's rig
+    frame onto the virtual rig's world frame, from the cameras both know: Kabsch (1976) on their
+    centres, and the residual RMS (mm) of the fit. With true cameras as the calibration it is the
+    identity; a geometric calibration that put its rig frame elsewhere (a camera, a board pose)
+    is moved onto the truth by it."""
+    ids = sorted(set(cameras) & set(truth_cameras))
+    if len(ids) < 3:
+        raise ValueError(f"the calibration and the truth share {len(ids)} camera(s); 3 are needed to align them")
+    a = np.array([cameras[i].centre for i in ids], float)
+    b = np.array([np.asarray(truth_cameras[i].centre, float) for i in ids])
+    ca, cb = a.mean(0), b.mean(0)
+    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    t = cb - R @ ca
+    rms = float(np.sqrt(np.mean(np.sum((a @ R.T + t - b) ** 2, axis=1))))
+    return R, t, rms
+
+
+class TruthErrors:
+    """Signed error (mm) of reconstructed points to the virtual rig's true surface at a flash.
+
+    Per point: the distance to the tangent plane of the nearest true vertex (its area-weighted
+    normal), positive when the point lies *behind* the true surface as the cameras see it (inside
+    the head) — the sign of :func:`mesh_depth_errors` (reconstructed minus true depth). The true
+    mesh of the flash is the truth's vertices of that flash with the subject's faces; points in the
+    calibration's rig frame are moved onto the truth's frame by :func:`rig_to_truth`. Points
+    farther than ``max_mm`` from any true vertex (no true surface near: the backdrop) get NaN.
+    Thread-safe for reading; caches one take's vertices.
+    """
+
+    def __init__(self, truth_root, cameras: dict, max_mm: float = 10.0):
+        from studio.synth.truth import GroundTruth
+
+        self.gt = GroundTruth(truth_root)
+        self.R, self.t, self.alignment_rms_mm = rig_to_truth(cameras, self.gt.cameras)
+        self.max_mm = float(max_mm)
+        self._faces = np.asarray(self.gt.mesh().faces, np.int64)
+        eye = np.mean([np.asarray(c.centre, float) for c in self.gt.cameras.values()], axis=0)
+        self._eye = eye
+        self._take: tuple[str, np.ndarray] | None = None
+
+    def has(self, take: str, flash: int) -> bool:
+        rec = self.gt.recordings.get(take)
+        return rec is not None and (self.gt.root / "takes" / take / "vertices.npy").exists() and \
+            0 <= flash < len(self._vertices(take))
+
+    def _vertices(self, take: str) -> np.ndarray:
+        if self._take is None or self._take[0] != take:
+            self._take = (take, np.load(self.gt.root / "takes" / take / "vertices.npy", mmap_mode="r",
+                                        allow_pickle=False))
+        return self._take[1]
+
+    def __call__(self, take: str, flash: int, points: np.ndarray) -> np.ndarray:
+        """(N,) float32 signed errors (mm) of rig points (N, 3) at ``flash`` of ``take``."""
+        from scipy.spatial import cKDTree
+
+        from studio.reconstruct.mesh import vertex_normals
+
+        verts = np.asarray(self._vertices(take)[flash], np.float64)
+        normals = vertex_normals(verts, self._faces).astype(np.float64)
+        flip = np.sum(normals * (self._eye - verts), axis=1) < 0       # outward: toward the rig
+        normals[flip] *= -1
+        p = np.asarray(points, np.float64).reshape(-1, 3) @ self.R.T + self.t
+        dist, idx = cKDTree(verts).query(p, workers=-1)
+        err = -np.sum((p - verts[idx]) * normals[idx], axis=1)       # + behind the true surface
+        return np.where(dist <= self.max_mm, err, np.nan).astype(np.float32)
+
+
+def truth_errors_for(session_root, cameras: dict) -> TruthErrors | None:
+    """The error-to-truth provider of a virtual session (``studio synth --out`` folders keep the
+    truth beside the session: ``<out>/truth``), or None for a session without one."""
+    from pathlib import Path
+
+    root = Path(session_root).parent / "truth"
+    if not (root / "truth.json").is_file():
+        return None
+    return TruthErrors(root, cameras)

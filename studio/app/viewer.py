@@ -33,16 +33,45 @@ from psygnal import Signal
 
 from studio.reconstruct.artifacts import flash_artifacts
 
-__all__ = ["ColourMode", "MODES", "FlashScene", "CameraView", "PickInfo", "ViewerModel", "DISPLAY_TRIANGLES",
-           "DISPLAY_POINTS"]
+__all__ = ["ColourMode", "MODES", "FlashScene", "CameraView", "PickInfo", "ViewerModel", "DisplayBudget",
+           "DISPLAY_TRIANGLES", "DISPLAY_POINTS"]
 
 #: display budgets: a mesh above this many triangles is simplified for display, a pair's cloud
 #: subsampled to this many points. Software OpenGL (llvmpipe, Xvfb) spent 17 ms of GUI-thread CPU
 #: per render of 154k triangles, 26–43 ms when the colours or the flash changed (VBOs rebuilt),
-#: and up to 2–3× that on this shared machine under load: 100k keeps a change under 50 ms. The
-#: full mesh stays what picking and the files hold.
-DISPLAY_TRIANGLES = 100_000
-DISPLAY_POINTS = 40_000
+#: and 2–4× that on this shared machine under load (≈ 60–70 ms for 100k triangles at load 9):
+#: 60k triangles still reached 55–60 ms now and then; 40k (a vertex every ≈ 1.5 mm on a face)
+#: keep a change under 50 ms. The full mesh stays what picking reads and the files hold; a
+#: machine with a GPU can raise this (``ViewerModel.prepare(max_triangles=...)``).
+DISPLAY_TRIANGLES = 40_000
+DISPLAY_POINTS = 15_000
+
+
+class DisplayBudget:
+    """How many triangles the display mesh may have, from what rendering costs here.
+
+    The view reports each render's GUI-thread CPU time and the triangles it drew; the budget
+    follows the measured cost per triangle so that a render takes about ``target_s`` (a fraction
+    of the 50 ms a GUI-thread stall may last): a fast machine (a GPU) shows more of the mesh, a
+    loaded one with software OpenGL less. Over the last 9 renders, the 90th percentile of the cost
+    (a render that spikes — a loaded machine — lowers the budget at once; it recovers when renders
+    are cheap again), within [``low``, ``high``]; the next flash prepared uses it.
+    """
+
+    def __init__(self, start: int = DISPLAY_TRIANGLES, target_s: float = 0.015, low: int = 10_000,
+                 high: int = 300_000):
+        self.triangles = int(start)
+        self.target_s, self.low, self.high = float(target_s), int(low), int(high)
+        self._costs: list[float] = []
+
+    def rendered(self, cpu_s: float, triangles: int) -> int:
+        """Record a render (GUI-thread CPU seconds, triangles drawn); the budget now."""
+        if triangles >= 1000 and cpu_s > 0:
+            self._costs = (self._costs + [cpu_s / triangles])[-9:]
+            per = float(np.percentile(self._costs, 90))
+            want = self.target_s / per
+            self.triangles = int(min(max(want, self.low), self.high) // 1000 * 1000)
+        return self.triangles
 
 
 @dataclass(frozen=True)
@@ -138,6 +167,7 @@ class FlashScene:
     support_mm: float
     seconds: float
     polys: dict = field(default_factory=dict)   # VTK data made on the worker ("mesh", pair → cloud)
+    budget: int = 0                             # the display budget it was prepared with (triangles)
     _tree: object = None
 
     def nearest_vertex(self, point: np.ndarray) -> tuple[int, float]:
@@ -165,6 +195,7 @@ class ViewerModel:
         self._cache: OrderedDict[tuple[str, int], FlashScene] = OrderedDict()
         self._cache_size = int(cache)
         self._lock = threading.Lock()
+        self.budget = DisplayBudget()
 
     # -- the session -------------------------------------------------------------------------
     @staticmethod
@@ -253,9 +284,11 @@ class ViewerModel:
             return scene
 
     # -- preparing a flash (worker thread) ----------------------------------------------------------
-    def prepare(self, ctx, take: str, flash: int, max_triangles: int = DISPLAY_TRIANGLES,
+    def prepare(self, ctx, take: str, flash: int, max_triangles: int | None = None,
                 max_points: int = DISPLAY_POINTS) -> FlashScene:
-        """Engine step: a flash ready to draw (module docstring); kept in the model's cache."""
+        """Engine step: a flash ready to draw (module docstring); kept in the model's cache.
+        ``max_triangles`` default: :attr:`budget` (what rendering costs here)."""
+        max_triangles = self.budget.triangles if max_triangles is None else int(max_triangles)
         from scipy.spatial import cKDTree
 
         from studio.reconstruct.display import display_mesh, display_rgb8, exposure_scale, mean_curvature
@@ -267,10 +300,11 @@ class ViewerModel:
         t0 = time.perf_counter()
         progress = (lambda f, m: ctx.progress(f, m)) if ctx is not None else (lambda f, m: None)
         mesh_path, cloud_file = self.files(take, flash)
-        progress(0.05, f"{take} flash {flash}: reading the mesh")
+        # two progress events only: each one repaints the activity panel, and with an OpenGL view
+        # in the window every repaint re-composes the window (software OpenGL: tens of ms)
+        progress(0.05, f"{take} flash {flash}: preparing")
         mesh = read_flash_ply(mesh_path)
         cloud = read_cloud_ply(cloud_file)[0] if cloud_file is not None and cloud_file.exists() else None
-        progress(0.3, f"{take} flash {flash}: display mesh")
         disp = display_mesh(mesh, max_triangles)
         src = disp.source
         support_mm = 1.5 * float(mesh.meta.get("voxel_mm", 1.0))
@@ -291,7 +325,6 @@ class ViewerModel:
                 if len(sel) > max_points:
                     sel = np.sort(rng.choice(sel, max_points, replace=False))
                 clouds[int(k)] = sel
-        progress(0.6, f"{take} flash {flash}: colours")
         gain = exposure_scale(mesh.clear)
         errors = None
         if self.truth is not None and getattr(self.truth, "has", lambda t, f: True)(take, flash):
@@ -316,10 +349,10 @@ class ViewerModel:
                 if cloud_err is not None:
                     vals["error"] = cloud_err[sel]
                 cloud_values[k] = (cloud.points[sel], vals)
-        progress(0.85, f"{take} flash {flash}: VTK data")
         scene = FlashScene(take, flash, mesh, disp, values, cloud_values, ranges, errors, vertex_pairs, support_mm,
                            0.0, _tree=cKDTree(mesh.vertices))
         scene.polys = _polys(scene)
+        scene.budget = max_triangles
         scene.seconds = time.perf_counter() - t0
         with self._lock:
             self._cache[(take, flash)] = scene

@@ -166,3 +166,21 @@ def test_screenshots_are_written_atomically(tmp_path):
 
     back = cv2.imread(str(out))
     assert back.shape == (20, 30, 3) and back[0, 0, 2] == 200 and list(tmp_path.iterdir()) == [out]
+
+
+def test_the_display_budget_follows_what_rendering_costs():
+    from studio.app.viewer import DisplayBudget
+
+    b = DisplayBudget(start=40_000, target_s=0.015)
+    for _ in range(9):                       # 40k triangles in 30 ms: 0.75 µs each → 20k
+        b.rendered(0.030, 40_000)
+    assert b.triangles == 20_000
+    for _ in range(9):                       # a GPU: 40k in 1 ms → capped at the high end
+        b.rendered(0.001, 40_000)
+    assert b.triangles == b.high
+    b.rendered(0.3, 40_000)                  # a slow frame (a loaded machine) lowers it at once
+    assert b.triangles < 20_000
+    for _ in range(9):                       # and cheap frames bring it back
+        b.rendered(0.001, 40_000)
+    assert b.triangles == b.high
+    assert DisplayBudget(start=1234).rendered(0.01, 10) == 1234   # nothing drawn: unchanged

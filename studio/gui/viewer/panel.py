@@ -4,9 +4,10 @@ Binds :class:`studio.app.viewer.ViewerModel` (which flash, colour modes, presets
 :class:`~studio.gui.viewer.scene.SceneView` (pyvistaqt), a :class:`~studio.gui.viewer.timeline.Timeline`
 and a few controls. Reading the session and preparing each flash (PLY, display mesh, colours,
 error to truth) run in the engine; one flash is prepared at a time and the latest one asked for
-wins, so scrubbing or playback never queues work. The 3-D view (an OpenGL context) is made the
-first time the panel is on screen, and a session is read only while it is: a hidden viewer costs
-the other panels nothing.
+wins, so scrubbing or playback never queues work. A session is read only while the panel is on
+screen, and the 3-D view (an OpenGL context and its shaders: ≈ 1.5–2 s of GUI thread once, the
+viewer's one-time start) is made when the first flash is to be drawn: a hidden viewer, or one
+showing a session without reconstructions, costs the other panels nothing.
 
 On a virtual session (a ``studio synth`` folder: the truth beside the session) the panel gives the
 model :class:`studio.reconstruct.evaluate.TruthErrors`, which adds the "error to truth" mode.
@@ -113,8 +114,12 @@ class ViewerPanel(QWidget):
         self.info.setFont(QFont("monospace", 9))
         self.info.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
         self.info.setWordWrap(True)
+        # fixed heights: a label growing would resize the OpenGL view, and a resized view
+        # reallocates its framebuffers and redraws (≈ 150 ms of GUI thread in software OpenGL)
+        self.info.setFixedHeight(self.info.fontMetrics().lineSpacing() * 6 + 4)
         self.status = QLabel("")
         self.status.setWordWrap(True)
+        self.status.setFixedHeight(self.status.fontMetrics().lineSpacing() * 2 + 4)
         lay = QVBoxLayout(self)
         lay.addLayout(top)
         lay.addLayout(shows)
@@ -139,7 +144,6 @@ class ViewerPanel(QWidget):
     def panel_visible(self, on: bool) -> None:
         self._visible = on
         if on:
-            self._ensure_view()
             if self._session_path is not None and self._session_path != self._loaded_path:
                 self._load_session(self._session_path)
 
@@ -161,6 +165,10 @@ class ViewerPanel(QWidget):
             self._making_view = False
         self.scene_view = view
         self.scene_view.picked.connect(lambda x, y, z: self.pick_point(np.array([x, y, z])))
+        # what rendering costs here sets the display budget of the flashes prepared next
+        self.scene_view.rendered.connect(lambda cpu: self.model.budget.rendered(
+            cpu, len(self.scene.display.faces) if self.scene is not None and
+            self.show_boxes["mesh"].isChecked() else 0))
         self.view_area.replaceWidget(self.placeholder, self.scene_view)
         self.placeholder.hide()
         self.view_area.setStretch(0, 1)
@@ -272,7 +280,8 @@ class ViewerPanel(QWidget):
         visible = {"mesh": self.show_boxes["mesh"].isChecked()}
         visible.update({k: self.show_boxes[k].isChecked() for k in (1, 2, 3, 4)})
         view.show_flash(scene.polys, key, m.kind, m.cmap, clim or (0, 1), self._bar_title(m), visible)
-        view.set_visible("cameras", self.show_boxes["cameras"].isChecked())
+        view.set_visible("cameras", self.show_boxes["cameras"].isChecked()
+                         and not self.preset_box.currentText().startswith("pair"))
         if self._first_draw:
             self._first_draw = False
             presets = self.model.presets(scene)
@@ -333,6 +342,8 @@ class ViewerPanel(QWidget):
         view = self.model.presets(self.scene).get(name)
         if view is None or self.scene_view is None:
             return
+        # from between a pair's cameras their own pyramids would cross the view: hidden there
+        self.scene_view.set_visible("cameras", self.show_boxes["cameras"].isChecked() and not name.startswith("pair"))
         self.scene_view.set_view(view.position, view.focal_point, view.up, view.view_angle)
         i = self.preset_box.findText(name)
         if i >= 0:

@@ -21,6 +21,8 @@ read, whatever the mesh size); the model finds the vertex.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from PySide6.QtCore import QEvent, QObject, Qt, QTimer, Signal
 from PySide6.QtWidgets import QVBoxLayout, QWidget
@@ -30,12 +32,15 @@ CLEAR_CAMERA = (0.85, 0.88, 0.95)
 FILTERED_CAMERA = (1.0, 0.62, 0.15)
 PICK = (1.0, 0.1, 0.6)
 BACKGROUND = "#202225"
+#: the least time between two renders (ms): the GUI thread's other work runs in between
+FRAME_GAP_MS = 30
 
 
 class SceneView(QWidget):
     """The 3-D view. ``picked(x, y, z)`` when a click hits something (rig mm)."""
 
     picked = Signal(float, float, float)
+    rendered = Signal(float)          # a render's GUI-thread CPU seconds
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -51,6 +56,8 @@ class SceneView(QWidget):
         self.actors: dict = {}
         self._data: dict = {}            # actor name → the PolyData it shows (its arrays)
         self._render_pending = False
+        self._last_frame = 0.0
+        self.last_render_cpu_s = 0.0
         self._tables = {"pair": _pair_table(pv)}     # colour maps, made once (the first costs ≈ 0.7 s)
         for cmap in ("viridis", "coolwarm", "RdBu_r"):
             self._tables[cmap] = _scalar_table(pv, cmap, (0.0, 1.0))
@@ -158,15 +165,19 @@ class SceneView(QWidget):
                 m.SetColorModeToMapScalars()
                 m.SetLookupTable(use)
                 m.SetUseLookupTableScalarRange(True)
-        if self._bar_title is not None:
-            self.plotter.remove_scalar_bar(self._bar_title, render=False)
-            self._bar_title = None
+        # one colour bar per mode, made once and shown or hidden (a new bar's text is rasterised
+        # by FreeType on the GUI thread; its labels follow the shared lookup table's range)
+        bars = self.plotter.scalar_bars
+        for t in list(bars.keys()):
+            bars[t].SetVisibility(t == title and lut is not None)
+        self._bar_title = None
         mesh = self.actors.get("mesh")
         if lut is not None and mesh is not None:
-            self.plotter.add_scalar_bar(title, mapper=mesh.mapper, n_labels=0 if mode_kind == "category" else 5,
-                                        fmt="%.2f", color="white",
-                                        vertical=True, position_x=0.86, position_y=0.2, height=0.6, width=0.05,
-                                        title_font_size=13, label_font_size=12, render=False)
+            if title not in bars.keys():
+                self.plotter.add_scalar_bar(title, mapper=mesh.mapper, n_labels=0 if mode_kind == "category" else 5,
+                                            fmt="%.2f", color="white",
+                                            vertical=True, position_x=0.86, position_y=0.2, height=0.6, width=0.05,
+                                            title_font_size=13, label_font_size=12, render=False)
             self._bar_title = title
 
     def set_visible(self, part, on: bool) -> None:
@@ -199,14 +210,24 @@ class SceneView(QWidget):
         self.render()
 
     def render(self) -> None:
-        """Ask for a render; the view is drawn once at the next turn of the event loop."""
+        """Ask for a render: drawn once, at the next turn of the event loop but at least
+        :data:`FRAME_GAP_MS` after the previous one ended (two renders back to back would hold
+        the GUI thread for both; input and timers run between frames)."""
         if not self._render_pending:
             self._render_pending = True
-            QTimer.singleShot(0, self, self.render_now)
+            wait = FRAME_GAP_MS - (time.perf_counter() - self._last_frame) * 1000.0
+            QTimer.singleShot(max(int(wait), 0), self, self.render_now)
 
     def render_now(self) -> None:
         self._render_pending = False
+        # near and far planes around what is visible now (an actor shown after the view was set
+        # would otherwise be clipped)
+        self.plotter.renderer.ResetCameraClippingRange()
+        cpu = time.thread_time()
         self.plotter.render()
+        self.last_render_cpu_s = time.thread_time() - cpu
+        self._last_frame = time.perf_counter()
+        self.rendered.emit(self.last_render_cpu_s)
 
     def grab_image(self) -> np.ndarray:
         """The view as (H, W, 3) uint8 RGB, read back from OpenGL's front buffer (what is on

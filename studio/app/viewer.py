@@ -88,7 +88,7 @@ MODES: dict[str, ColourMode] = {m.key: m for m in (
     ColourMode("clear", "Clear camera colour", "rgb"),
     ColourMode("filtered", "Filtered camera colour", "rgb"),
     ColourMode("confidence", "Confidence", "scalar", "0–1", "viridis"),
-    ColourMode("pair", "Pair", "category", "pair", "Set1"),
+    ColourMode("pair", "Pair", "category", "", "Set1"),
     ColourMode("curvature", "Mean curvature", "scalar", "1/mm", "coolwarm", True),
     ColourMode("error", "Error to truth (+ behind)", "scalar", "mm", "RdBu_r", True),
 )}
@@ -168,6 +168,7 @@ class FlashScene:
     seconds: float
     polys: dict = field(default_factory=dict)   # VTK data made on the worker ("mesh", pair → cloud)
     budget: int = 0                             # the display budget it was prepared with (triangles)
+    bounds: tuple | None = None                 # (lo (3,), hi (3,)) rig mm of the mesh
     _tree: object = None
 
     def nearest_vertex(self, point: np.ndarray) -> tuple[int, float]:
@@ -233,6 +234,10 @@ class ViewerModel:
 
     def takes(self) -> list[str]:
         return list(self._flashes)
+
+    def shows(self, manifest) -> bool:
+        """Whether the flashes shown are those ``manifest`` records (False: read it again)."""
+        return flash_artifacts(manifest) == self._flashes
 
     def flashes(self, take: str | None = None) -> list[int]:
         take = take or self.take
@@ -353,6 +358,9 @@ class ViewerModel:
                            0.0, _tree=cKDTree(mesh.vertices))
         scene.polys = _polys(scene)
         scene.budget = max_triangles
+        if mesh.n_vertices:   # for the presets, on the GUI thread: not 250k vertices scanned there
+            v = mesh.vertices.astype(np.float64)
+            scene.bounds = (v.min(0), v.max(0))
         scene.seconds = time.perf_counter() - t0
         with self._lock:
             self._cache[(take, flash)] = scene
@@ -413,10 +421,10 @@ class ViewerModel:
             return {}
         cams = list(self.cameras.values())
         centre, radius = self.centre(), 150.0
-        if scene is not None and scene.mesh.n_vertices:
-            v = scene.mesh.vertices.astype(np.float64)
-            centre = 0.5 * (v.min(0) + v.max(0))
-            radius = 0.5 * float(np.linalg.norm(v.max(0) - v.min(0)))
+        if scene is not None and scene.bounds is not None:
+            lo, hi = scene.bounds
+            centre = 0.5 * (lo + hi)
+            radius = 0.5 * float(np.linalg.norm(hi - lo))
         up = -np.mean([c.R[1] for c in cams], axis=0)
         up /= np.linalg.norm(up)
         eye = np.mean([c.centre for c in cams], axis=0)

@@ -82,8 +82,16 @@ def test_ctrl_c_stops_and_keeps_the_flashes_done(session_copy, capsys):
                 return
             time.sleep(0.05)
 
-    threading.Thread(target=interrupt_after_first_flash, daemon=True).start()
-    code = main(["reconstruct", str(session_copy), "--take", TAKE, "--quiet"])
+    import signal
+
+    # Python's own Ctrl-C handler, as in a terminal (a library loaded by an earlier test may have
+    # installed another one in this process)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        threading.Thread(target=interrupt_after_first_flash, daemon=True).start()
+        code = main(["reconstruct", str(session_copy), "--take", TAKE, "--quiet"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
     err = capsys.readouterr().err
     assert code == 130 and "cancelled" in err, (code, fired, err[-500:])
     s.reload()

@@ -39,7 +39,7 @@ def test_the_session_lists_its_reconstructed_flashes_and_cameras(model):
 
 def test_a_prepared_flash_has_every_mode_and_its_error_to_truth(model):
     f = model.flashes()[-1]
-    scene = model.prepare(None, TAKE, f)
+    scene = model.prepare(None, TAKE, f, max_triangles=10 ** 6)   # shown whole
     assert model.cached(TAKE, f) is scene
     n = len(scene.display.vertices)
     assert scene.display.reduced is False and n == scene.mesh.n_vertices

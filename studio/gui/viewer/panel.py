@@ -71,6 +71,9 @@ class ViewerPanel(QWidget):
         self._build()
         self.model.takes_changed.connect(self._takes_changed)
         self.model.mode_changed.connect(self._mode_changed)
+        studio = getattr(window, "studio", None)
+        if studio is not None:   # the manifest changed (a reconstruction recorded): new flashes
+            studio.session_changed.connect(self._session_changed)
 
     # -- layout --------------------------------------------------------------------------------
     def _build(self) -> None:
@@ -189,6 +192,15 @@ class ViewerPanel(QWidget):
         bridge.failed.connect(lambda msg, _tb: self._failed(f"cannot read the session: {msg.splitlines()[0]}"))
         self.window.engine_bridge.start(bridge)
 
+    def _session_changed(self, session) -> None:
+        """Re-read when the open session's reconstructed flashes differ from those shown."""
+        if session is None or self.model.session is None or Path(session.root) != Path(self.model.session.root):
+            return
+        if not self.model.shows(session.manifest):
+            self._loaded_path = None
+            if self._visible:
+                self._load_session(Path(session.root))
+
     def _session_read(self, out) -> None:
         session, flashes, cams, problems, truth = out
         self.model.truth = truth
@@ -242,12 +254,13 @@ class ViewerPanel(QWidget):
         key = self._wanted or prefetch
         if key is None:
             return
-        self._wanted = None if key == self._wanted else self._wanted
+        ahead = self._wanted is None          # a prefetch: prepared, not drawn
+        self._wanted = None
         self._loading = key
         take, flash = key
         bridge = self.window.engine_bridge.create(self.model.prepare, take, flash,
                                                   name=f"viewer: {take} flash {flash}")
-        bridge.finished.connect(lambda scene, k=key, pre=prefetch is not None: self._prepared(k, scene, pre))
+        bridge.finished.connect(lambda scene, k=key, pre=ahead: self._prepared(k, scene, pre))
         bridge.failed.connect(lambda msg, _tb, k=key: self._prepare_failed(k, msg))
         self.window.engine_bridge.start(bridge)
 

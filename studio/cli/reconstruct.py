@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 
 from studio.cli import CliError, open_session_arg
 
@@ -58,6 +59,9 @@ def run_reconstruct(args) -> int:
     from studio.reconstruct.steps import parse_flash_range, reconstruct_session
     from studio.session import Session, SessionError
 
+    # the source's warnings (a camera read through its nominal tone curve) are printed once each
+    # below, with the command's name; not a second time by Python's warnings machinery
+    warnings.filterwarnings("ignore", message=r"camera .* has no radiometric calibration", category=UserWarning)
     try:
         session = Session.open(open_session_arg(args.session), check_files=False)
         source = SessionSource(session)

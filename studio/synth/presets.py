@@ -34,7 +34,10 @@ class Preset:
 
     @property
     def rig_board_flashes(self) -> int:
-        return self.board_frames if self.rig_board_frames is None else int(self.rig_board_frames)
+        """Flashes of the rig-wide sweep: ``rig_board_frames``, never more than ``board_frames``
+        (a preset shortened for a test shortens both)."""
+        n = self.board_frames if self.rig_board_frames is None else int(self.rig_board_frames)
+        return min(n, self.board_frames)
 
     def with_overrides(self, frames: int | None = None, expressions: tuple[str, ...] | None = None) -> "Preset":
         p = self
@@ -51,9 +54,9 @@ class Preset:
 
 
 PRESETS = {
-    "tiny": Preset("tiny", 320, 240, 12, ("neutral", "anger"), 512, 161, 2, 4, 24, (160, 120)),
-    "demo": Preset("demo", 960, 540, 60, ALL_EXPRESSIONS, 1024, 161, 1, 8, 60, (320, 240)),
-    "hd": Preset("hd", 1920, 1080, 60, ALL_EXPRESSIONS, 2048, 257, 1, 8, 90, (640, 480)),
+    "tiny": Preset("tiny", 320, 240, 12, ("neutral", "anger"), 512, 161, 2, 4, 24, (160, 120), rig_board_frames=12),
+    "demo": Preset("demo", 960, 540, 60, ALL_EXPRESSIONS, 1024, 161, 1, 8, 60, (320, 240), rig_board_frames=30),
+    "hd": Preset("hd", 1920, 1080, 60, ALL_EXPRESSIONS, 2048, 257, 1, 8, 90, (640, 480), rig_board_frames=45),
 }
 
 

@@ -197,7 +197,7 @@ def main() -> None:
             obj, pl, pr = [], [], []
             for v in common:
                 ids, il, ir = np.intersect1d(views.detections[l][v].ids, views.detections[r][v].ids, return_indices=True)
-                if len(ids) >= 4:
+                if len(ids) >= 6:
                     obj.append(views.detections[l][v].object_points[il].astype(np.float32))
                     pl.append(views.detections[l][v].image_points[il].astype(np.float32).reshape(-1, 1, 2))
                     pr.append(views.detections[r][v].image_points[ir].astype(np.float32).reshape(-1, 1, 2))

@@ -4,8 +4,10 @@ A *view* is one strobe flash of one board recording (``"<recording>:<flash>"``):
 one instant, so every camera that sees the board in it sees the same board pose. Method:
 
 1. each camera's board pose per view with its intrinsics fixed (``solvePnP``, IPPE then LM);
-2. per pair of cameras with common views, their relative pose with ``cv2.stereoCalibrate``
-   (``CALIB_FIX_INTRINSIC``; the corners both cameras saw); the pairs are linked along the
+2. per pair of cameras with common views, their relative pose: the robust mean of the per-view
+   relative poses, refined by ``cv2.stereoCalibrate`` (``CALIB_FIX_INTRINSIC`` |
+   ``CALIB_USE_EXTRINSIC_GUESS``; kept when it predicts the second camera's corners better —
+   :func:`_stereo`); the cameras are linked along the
    spanning tree that maximises shared corners (Prim), from the reference camera — the rig-wide
    board sweep is what links the four stereo pairs (each pair's own sweep is seen by it alone);
 3. one **bundle adjustment** over every camera pose (but the reference's) and every board pose:
@@ -65,7 +67,7 @@ class ExtrinsicsResult:
     ``R`` camera → (3, 3), ``t`` camera → (3,) mm, rig → camera; ``sigma`` camera → 1σ of
     ``rx, ry, rz`` (rad, rotation vector) and ``tx, ty, tz`` (mm); ``rms`` camera → reprojection RMS
     px after the adjustment; ``views`` camera → views used; ``links`` the spanning tree's edges
-    (camera a, camera b, common views, stereoCalibrate RMS px); ``board_poses`` view → (R, t)
+    (camera a, camera b, common views, link RMS px: b's corners predicted from a's board poses); ``board_poses`` view → (R, t)
     board → rig; ``reference`` the camera defining the rig frame; ``unlinked`` camera → why it has
     no pose (no shared views); ``K``/``dist`` (5,) camera → the intrinsics after the adjustment
     (refined when ``refined_intrinsics``; ``sigma`` then holds fx, fy, cx, cy and the terms too).
@@ -127,22 +129,69 @@ def _common(da: BoardDetection, db: BoardDetection):
     return ids, da.object_points[ia], da.image_points[ia], db.image_points[ib]
 
 
-def _stereo(dets_a, dets_b, intr_a, intr_b, size):
-    """x_b = R·x_a + T from the views both saw (≥ 4 common corners each)."""
-    obj, pa, pb = [], [], []
-    for da, db in zip(dets_a, dets_b):
+def _mean_rotation(Rs: np.ndarray) -> np.ndarray:
+    """Chordal L2 mean of rotations (N, 3, 3): the sum projected onto SO(3) (Hartley et al. 2013,
+    "Rotation averaging", IJCV 103:267, §5.3)."""
+    U, _, Vt = np.linalg.svd(Rs.sum(axis=0))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def _link_rms(R, T, views, intr_b) -> float:
+    """RMS (px) of camera b's corners predicted from camera a's board poses through (R, T)."""
+    Kb, db = intr_b
+    sq, n = 0.0, 0
+    for (Ra, ta), obj, img_b in views:
+        X = obj @ (R @ Ra).T + (R @ ta + T)
+        e = project(X, Kb, db) - img_b
+        sq += float(np.sum(e ** 2))
+        n += len(obj)
+    return float(np.sqrt(sq / max(n, 1)))
+
+
+def _stereo(dets_a, dets_b, poses_a, poses_b, intr_a, intr_b, size):
+    """x_b = R·x_a + T from the views both saw (≥ 6 common corners each: OpenCV's pose DLT).
+
+    Start: the chordal mean of the per-view relative rotations and the median relative translation
+    (each view's board pose solved in both cameras); then ``cv2.stereoCalibrate`` refines it from
+    that guess (``CALIB_USE_EXTRINSIC_GUESS``) and its result is kept only when it predicts camera
+    b's corners better — without a guess OpenCV 5.1's stereoCalibrate was seen to end at 67 and
+    218 px RMS on two of the virtual rig's pairs. Returns (rms px, R, T, views) or None.
+    """
+    obj, pa, pb, rel_R, rel_t, checks = [], [], [], [], [], []
+    for da, db, (Ra, ta), (Rb, tb) in zip(dets_a, dets_b, poses_a, poses_b):
         _, o, a, b = _common(da, db)
-        if len(o) >= 4:
-            obj.append(o.astype(np.float32))
-            pa.append(a.astype(np.float32).reshape(-1, 1, 2))
-            pb.append(b.astype(np.float32).reshape(-1, 1, 2))
+        if len(o) < 6:
+            continue
+        obj.append(o.astype(np.float32))
+        pa.append(a.astype(np.float32).reshape(-1, 1, 2))
+        pb.append(b.astype(np.float32).reshape(-1, 1, 2))
+        R = Rb @ Ra.T
+        rel_R.append(R)
+        rel_t.append(tb - R @ ta)
+        checks.append(((Ra, ta), o, b))
     if len(obj) < MIN_COMMON_VIEWS:
         return None
+    rel_R, rel_t = np.asarray(rel_R), np.asarray(rel_t)
+    R0 = _mean_rotation(rel_R)
+    # views whose relative rotation is far from the rest (a flipped PnP pose) leave the average
+    ang = np.array([np.linalg.norm(Rotation.from_matrix(R @ R0.T).as_rotvec()) for R in rel_R])
+    keep = ang <= max(3.0 * np.median(ang), np.radians(0.5))
+    R0 = _mean_rotation(rel_R[keep])
+    T0 = np.median(rel_t[keep], axis=0)
+    best = (_link_rms(R0, T0, checks, intr_b), R0, T0)
     (Ka, da_), (Kb, db_) = intr_a, intr_b
-    out = cv2.stereoCalibrate(obj, pa, pb, Ka, da_, Kb, db_, size, flags=cv2.CALIB_FIX_INTRINSIC,
-                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-10))
-    rms, R, T = out[0], out[5], out[6]
-    return float(rms), np.asarray(R), np.asarray(T).ravel(), len(obj)
+    try:
+        out = cv2.stereoCalibrate(obj, pa, pb, Ka, da_, Kb, db_, size, R=R0.copy(), T=T0.reshape(3, 1).copy(),
+                                  flags=cv2.CALIB_FIX_INTRINSIC | cv2.CALIB_USE_EXTRINSIC_GUESS,
+                                  criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-10))
+        R1, T1 = np.asarray(out[5]), np.asarray(out[6]).ravel()
+        e1 = _link_rms(R1, T1, checks, intr_b)
+        if e1 < best[0]:
+            best = (e1, R1, T1)
+    except cv2.error:
+        pass
+    return best[0], best[1], best[2], len(obj)
 
 
 def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
@@ -195,8 +244,8 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
             break
         for _, a, b in sorted(cand, reverse=True):
             common = weights[a, b][1]
-            st = _stereo([good[a][v] for v in common], [good[b][v] for v in common], intrinsics[a], intrinsics[b],
-                         size[a])
+            st = _stereo([good[a][v] for v in common], [good[b][v] for v in common], [poses[a][v] for v in common],
+                         [poses[b][v] for v in common], intrinsics[a], intrinsics[b], size[a])
             if st is None:
                 weights.pop((a, b)), weights.pop((b, a))
                 break
@@ -293,9 +342,9 @@ def calibrate_rig(detections: dict[str, dict[str, BoardDetection]],
     res = residuals(sol.x)
     dof = max(res.size - x0.size, 1)
     s2 = float(np.sum(res ** 2) / dof)
-    J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     # covariance of the camera parameters only: columns of (JᵀJ)⁻¹ for them (a solve, not an inverse)
-    JTJ = J.T @ J
+    J = sol.jac
+    JTJ = (J.T @ J).toarray() if hasattr(J, "toarray") else np.asarray(J).T @ np.asarray(J)
     try:
         cols = np.linalg.solve(JTJ, np.eye(x0.size)[:, :off]) if off else np.zeros((x0.size, 0))
     except np.linalg.LinAlgError:

@@ -16,7 +16,8 @@ mrcal's documentation argues for, https://mrcal.secretsauce.net/tour-cross-valid
    contiguous block of views (``folds`` blocks; contiguous in time, so a held-out view is not a
    near-copy of a training one) and scored on the block held out — the view's pose solved with
    the fitted intrinsics (``solvePnP``), its corners' reprojection error pooled (px RMS). The
-   simplest model within :data:`HELDOUT_TOLERANCE` of the best held-out score wins: a free k3
+   simplest model within one standard error of the best held-out score wins
+   (:func:`choose_model`: the one-standard-error rule on paired per-view differences): a free k3
    lowers the training RMS and moves the image edges (issue 9 §2); it is kept only when it
    predicts views it did not see better.
 4. **Final fit** of the chosen model on every view kept; 1σ of each parameter from OpenCV's
@@ -37,7 +38,7 @@ from studio.calibration.errors import CalibrationInputError
 from studio.calibration.geometric.detect import MIN_CORNERS, BoardDetection, detect_corners, _detector
 
 __all__ = ["MODELS", "IntrinsicsResult", "TooFewViews", "calibrate_camera", "calibrate_detections",
-           "reprojection_rms", "MIN_VIEWS", "HELDOUT_TOLERANCE"]
+           "reprojection_rms", "choose_model", "MIN_VIEWS", "HELDOUT_TOLERANCE"]
 
 _ZERO_T = cv2.CALIB_ZERO_TANGENT_DIST
 #: distortion models, fewest terms first: name → (terms, OpenCV flags fixing the others at 0)
@@ -53,8 +54,8 @@ _SIGMA_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 #: coordinates, and 4 intrinsics + distortion need several board orientations (Zhang 2000 §3:
 #: ≥ 3 in general position; twice that so that a held-out block can be left out)
 MIN_VIEWS = 6
-#: the simplest model whose held-out RMS is within this fraction of the best one is chosen
-HELDOUT_TOLERANCE = 0.02
+#: a richer model is not chosen for a held-out RMS gain below this fraction (see choose_model)
+HELDOUT_TOLERANCE = 0.002
 #: a view's reprojection RMS below this (px) is never an outlier: a good corner detection's error
 OUTLIER_FLOOR_PX = 0.5
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
@@ -140,6 +141,23 @@ def _split(n: int, folds: int) -> list[np.ndarray]:
     return [b for b in np.array_split(np.arange(n), folds) if b.size]
 
 
+def choose_model(per_view_sq: dict[str, np.ndarray], models: list[str]) -> str:
+    """The simplest model whose held-out error is within one standard error of the best one's
+    (the one-standard-error rule, Hastie, Tibshirani & Friedman 2009, *The Elements of Statistical
+    Learning* §7.10), the standard error taken of the **paired** per-view differences (every model
+    is scored on the same held-out views, so view-to-view variation cancels) — and never less
+    than :data:`HELDOUT_TOLERANCE` of the best (a gain below it moves no corner measurably).
+    ``per_view_sq``: model → (V,) each view's held-out sum of squared errors (px²)."""
+    best = min(models, key=lambda m: per_view_sq[m].sum())
+    total = {m: per_view_sq[m].sum() for m in models}
+    for m in models:
+        d = per_view_sq[m] - per_view_sq[best]
+        se = float(np.std(d, ddof=1) * np.sqrt(len(d))) if len(d) > 1 else 0.0   # SE of the sum
+        if total[m] - total[best] <= max(se, 2 * HELDOUT_TOLERANCE * total[best]) or m == best:
+            return m
+    return best
+
+
 def calibrate_detections(detections: Sequence[BoardDetection], size: tuple[int, int], *, camera: str = "",
                          where: str = "", models: Sequence[str] = tuple(MODELS), folds: int = 4) -> IntrinsicsResult:
     """Intrinsics from detected views (module docstring). ``camera``/``where`` name the camera and
@@ -184,18 +202,18 @@ def calibrate_detections(detections: Sequence[BoardDetection], size: tuple[int, 
             raise too_few(len(views))
     blocks = _split(len(views), min(folds, len(views) // 2))
     heldout: dict[str, float] = {}
+    per_view_sq: dict[str, np.ndarray] = {}   # model → each view's held-out sum of squared errors (px²)
     for model in models:
-        sq, n = 0.0, 0
+        sq = np.zeros(len(views))
         for block in blocks:
             train = [v for i, v in enumerate(views) if i not in set(block)]
             _, K, dist, *_ = _fit(train, size, model, K0)
             for i in block:
                 e = reprojection_rms(views[i], K, dist)
-                sq += e * e * views[i].n
-                n += views[i].n
-        heldout[model] = float(np.sqrt(sq / n))
-    best = min(heldout.values())
-    chosen = next(m for m in models if heldout[m] <= best * (1.0 + HELDOUT_TOLERANCE))
+                sq[i] = e * e * views[i].n
+        per_view_sq[model] = sq
+        heldout[model] = float(np.sqrt(sq.sum() / sum(v.n for v in views)))
+    chosen = choose_model(per_view_sq, list(models))
     rms, K, dist, rvecs, tvecs, std, per_view = _fit(views, size, chosen, K0)
     terms = ("fx", "fy", "cx", "cy") + MODELS[chosen][0]
     sigma = {name: float(std[i]) for i, name in enumerate(_SIGMA_NAMES) if name in terms}

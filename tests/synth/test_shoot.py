@@ -77,9 +77,10 @@ def test_rig_log_is_a_real_rig_log(session):
     t = session.manifest.take(TAKE)
     assert windows[TAKE] == pytest.approx((t.start, t.stop), abs=1e-5)
     runs = strobe_runs(records)
-    # every recording (2 charts, 4 boards, the take): its strobe run and four one-flash sync marks
-    assert len([r for r in runs if r.pulses > 1]) == 2 + 4 + 1
-    assert len([r for r in runs if r.pulses == 1]) == 4 * (2 + 4 + 1)
+    # every recording (2 charts, 4 pair boards + the rig-wide board, the take): its strobe run and
+    # four one-flash sync marks
+    assert len([r for r in runs if r.pulses > 1]) == 2 + 5 + 1
+    assert len([r for r in runs if r.pulses == 1]) == 4 * (2 + 5 + 1)
     assert all(r.period_ns == runs[0].period_ns for r in runs) and 33_000_000 < runs[0].period_ns < 33_500_000
     # times are ordered and the watchdog heartbeat never lapses (STATUS at least every 2 s)
     ts = [r["t"] for r in records]

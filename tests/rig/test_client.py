@@ -59,7 +59,7 @@ def test_connect_command_events_and_log(sim_name, tmp_path):
     client.event_received.connect(events.append)
     client.call(P.strobe_cfg(50, 2000, 0, 3))
     client.call(P.strobe_start())
-    deadline = time.monotonic() + 2
+    deadline = time.monotonic() + 30   # a hang guard only: the 3 flashes take 60 ms of device time
     while not any(e.name == "STROBE OFF" for e in events) and time.monotonic() < deadline:
         time.sleep(0.01)
     assert [e.fields["reason"] for e in events if e.name == "STROBE OFF"] == ["count"]

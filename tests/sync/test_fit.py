@@ -16,7 +16,7 @@ def test_every_camera_is_on_the_rig_clock(synced, truth):
     assert all(c.status == "synced" for rs in run.recordings.values() for c in rs.cameras.values())
     errs = clock_errors(load_sync(session), truth)
     start = np.abs([e.start_us for e in errs])
-    assert len(errs) == 8 * 3 + 4 * 2          # take + 2 charts × 8 cameras, 4 boards × 2
+    assert len(errs) == 8 * 3 + 4 * 2 + 8      # take + 2 charts × 8 cameras, 4 boards × 2, the rig-wide board × 8
     # the targets: ≤ 50 µs median, ≤ 200 µs worst (Šmíd & Matas 2017: 300–500 µs σ)
     assert np.median(start) <= 50 and start.max() <= 200
     # the reported standard errors are honest: errors within 4 σ (and a µs of rendering rounding)

@@ -109,3 +109,14 @@ def geo_calibrated(geo_synced):
     FIGURES["geometric: studio calibrate geometric (s)"] = round(time.perf_counter() - t, 1)
     assert code == 0, out.getvalue()
     return Session.open(root), json.loads(out.getvalue())
+
+
+@pytest.fixture(scope="session")
+def geo_views(geo_synced):
+    """The corners of every camera in every board flash of ``geo_synced`` (detected once)."""
+    from studio.calibration.geometric.pipeline import detect_session
+
+    t = time.perf_counter()
+    views = detect_session(None, geo_synced)
+    FIGURES["geometric: corner detection, 8 cameras (s)"] = round(time.perf_counter() - t, 1)
+    return views

@@ -16,14 +16,18 @@ import pytest
 from studio.calibration.errors import CalibrationInputError
 from studio.calibration.geometric import load_camera_geometry
 from studio.calibration.geometric.detect import BoardMismatch, board_from_spec, detect_corners
-from studio.calibration.geometric.pipeline import calibrate_session, detect_session
+from studio.calibration.geometric.pipeline import GeometricOptions, calibrate_session
 from studio.session import Session
 from studio.sync.reader import FlashReader
 
 
 @pytest.fixture(scope="module")
-def views(geo_synced):
-    return detect_session(None, geo_synced)
+def views(geo_views):
+    return geo_views
+
+
+#: what is tested here is the handling of bad input: two models and two held-out blocks keep it quick
+QUICK = GeometricOptions(models=("k1", "k1k2"), folds=2)
 
 
 @pytest.fixture
@@ -45,7 +49,7 @@ def test_camera_that_never_saw_the_board_fails_alone_and_keeps_its_calibration(c
     v.detections["cam5"] = {name: copy.copy(d) for name, d in views.detections["cam5"].items()}
     for d in v.detections["cam5"].values():   # the board never in view: no corner in any flash
         d.ids, d.image_points, d.object_points = d.ids[:0], d.image_points[:0], d.object_points[:0]
-    run = calibrate_session(None, calibrated_copy, views=v)
+    run = calibrate_session(None, calibrated_copy, views=v, options=QUICK)
     assert set(run.errors) == {"cam5"}
     msg = run.errors["cam5"]
     assert "cam5" in msg and "never saw the board" in msg and "calibration-board-pair3" in msg and "re-film" in msg
@@ -58,7 +62,7 @@ def test_too_few_views(calibrated_copy, views):
     v = copy.copy(views)
     v.detections = dict(views.detections)
     v.detections["cam2"] = dict(list(views.detections["cam2"].items())[:4])
-    run = calibrate_session(None, calibrated_copy, ["cam2"], views=v)
+    run = calibrate_session(None, calibrated_copy, ["cam2"], views=v, options=QUICK)
     assert "cam2" in run.errors and "usable board views" in run.errors["cam2"] and "needs ≥ 6" in run.errors["cam2"]
     assert _files(calibrated_copy) == before
 
@@ -68,7 +72,7 @@ def test_pair_with_no_view_shared_with_the_rig(calibrated_copy, views):
     v = copy.copy(views)
     v.detections = {c: ({n: d for n, d in dets.items() if not n.startswith("calibration-board-rig")}
                         if c in ("cam7", "cam8") else dets) for c, dets in views.detections.items()}
-    run = calibrate_session(None, calibrated_copy, views=v)
+    run = calibrate_session(None, calibrated_copy, views=v, options=QUICK)
     assert set(run.errors) == {"cam7", "cam8"}
     for cam in ("cam7", "cam8"):
         assert cam in run.errors[cam] and "calibration-board-rig" in run.errors[cam] and "rig-wide" in run.errors[cam]

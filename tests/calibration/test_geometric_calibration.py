@@ -18,14 +18,13 @@ from geometric_truth import rotation_deg, true_corners, true_rig_pose
 
 from studio.calibration.geometric import load_rig_geometry
 from studio.calibration.geometric.intrinsics import MODELS, _fit, calibrate_detections
-from studio.calibration.geometric.pipeline import detect_session
 
 CAMERAS = tuple(f"cam{i}" for i in range(1, 9))
 
 
 @pytest.fixture(scope="module")
-def views(geo_synced):
-    return detect_session(None, geo_synced)
+def views(geo_views):
+    return geo_views
 
 
 @pytest.fixture(scope="module")

@@ -31,14 +31,27 @@ class PairFrame:
     saturation: float         # linear value of code 1.0 (the clip level), lowest of the six channels
 
 
-def default_frame(session, take: str) -> int:
-    """A frame inside the strobe run of a take (its middle: the lead-in and tail are dark)."""
+def default_frame(session, take: str, camera: str | None = None, samples: int = 15) -> int:
+    """The brightest of ``samples`` frames spread over a take (its first camera's video, or
+    ``camera``'s): a frame lit by the strobe. The take begins and ends dark (lead-in, sync marks,
+    tail), so a fixed frame — the middle, say — can be a dark one when the take is short."""
+    from studio.session.video import VideoReader
+
     t = session.manifest.take(take)
-    return min(v.frames for v in t.videos.values()) // 2
+    cam = camera if camera in t.videos else next(iter(t.videos))
+    n = min(v.frames for v in t.videos.values())
+    if n <= 1:
+        return 0
+    with VideoReader(session.path(t.videos[cam].path)) as reader:
+        n = min(n, len(reader))
+        candidates = sorted({int(round(x)) for x in np.linspace(0, n - 1, min(samples, n))})
+        # reading in order: a seek per sample in an H.264 file is a decode from its keyframe
+        levels = {i: float(reader.read(i).mean()) for i in candidates}
+    return max(levels, key=levels.get)
 
 
 def pair_frame(ctx: Progress | None, root: str | Path, pair: int, take: str, frame: int | None = None) -> PairFrame:
-    """Engine step: pair ``pair``'s frame ``frame`` of ``take`` (default: the middle), linear and
+    """Engine step: pair ``pair``'s frame ``frame`` of ``take`` (default: a lit one), linear and
     registered, with the pair's calibrated model. ``ValueError`` names what is missing (no
     footage, calibrations not accepted)."""
     import cv2
@@ -60,7 +73,7 @@ def pair_frame(ctx: Progress | None, root: str | Path, pair: int, take: str, fra
         raise ValueError(f"take {take} has no footage from {', '.join(missing)} (import it first)")
     ctx.progress(0.05, f"pair {pair}: calibrated model")
     model = pair_model(session, pair)
-    frame = default_frame(session, take) if frame is None else int(frame)
+    frame = default_frame(session, take, left.id) if frame is None else int(frame)
     linear, clips = [], []
     for k, cam in enumerate((left, right)):
         ctx.progress(0.2 + 0.3 * k, f"{cam.id}: frame {frame}")

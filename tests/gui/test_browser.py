@@ -3,7 +3,6 @@ row profile), the step states from the manifest, and a pair's calibrated frame i
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,19 +11,22 @@ import pytest
 from gui_support import open_session
 
 pytestmark = pytest.mark.gui
-TINY = Path("/work/data/tiny/session")
 
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
-    """A copy of the tiny session with pair 1 calibrated and accepted (the supervisor's step)."""
-    if not (TINY / "session.json").exists():
-        pytest.skip("no rendered tiny session")
+    """A tiny virtual session (two takes of three flashes, short chart and board recordings),
+    rendered here, with pair 1 calibrated and accepted (the supervisor's step)."""
+    from dataclasses import replace
+
     from studio.calibration import store
     from studio.calibration.pipeline import calibrate_session
+    from studio.synth.presets import PRESETS
+    from studio.synth.synthesize import synthesize
 
-    root = tmp_path_factory.mktemp("browse") / "session"
-    shutil.copytree(TINY, root)
+    out = tmp_path_factory.mktemp("browse")
+    synthesize(None, out, replace(PRESETS["tiny"], frames=3, chart_frames=3, board_frames=2), seed=2)
+    root = out / "session"
     calibrate_session(None, root, ["cam1", "cam2"])
     for cam in ("cam1", "cam2"):
         store.set_review(root, cam, "accepted", "sam")

@@ -44,7 +44,7 @@ def truth_view(gt, take: str, cam_id: str, flash: int) -> TruthView:
     The face region is found by rasterising the true mesh of that flash (its UVs) into the
     camera with the virtual rig's own rasteriser; depth is the truth's stored depth map.
     """
-    from studio.synth.raster import interpolate, rasterize
+    from studio.core.raster import interpolate, rasterize
 
     cam = gt.camera(cam_id)
     depth = gt.depth(take, cam_id, flash)
@@ -194,7 +194,7 @@ def mesh_depth_errors(gt, take: str, flash: int, vertices: np.ndarray, faces: np
     evaluated pixels' errors, 1-D), ``coverage`` (pixels with a mesh depth over face pixels that
     some camera pair sees, per camera and overall) and per-camera statistics.
     """
-    from studio.synth.raster import rasterize
+    from studio.core.raster import rasterize
 
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)

@@ -4,7 +4,7 @@ A target is a rectangle ``width_mm × height_mm`` in its own frame (x right, y u
 normal, origin at its centre) placed in the world by ``pose = (R, t)``: ``x_world = R·x_obj + t``.
 It is tessellated into a fine grid so the cameras' lens distortion bends its edges, lit by the
 rig's panels (Lambertian; the target's reflectance texture is given per camera in the
-white-balanced convention) and rendered through :func:`studio.synth.raster.rasterize`.
+white-balanced convention) and rendered through :func:`studio.core.raster.rasterize`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from studio.synth.cameras import VirtualCamera
-from studio.synth.raster import interpolate, rasterize
+from studio.core.raster import interpolate, rasterize
 from studio.synth.render import FlashImage, backdrop, sample_texture, shade
 
 __all__ = ["PlanarTarget", "rotation_xyz"]

@@ -39,7 +39,7 @@ from studio.core.primaries import SixPrimaryModel
 from studio.synth.cameras import RigLayout, VirtualCamera
 from studio.synth.face_layout import DEFAULT_LAYOUT, UV_SPAN_MM, FaceLayout, uv_to_mm
 from studio.synth.face_mesh import FaceMesh
-from studio.synth.raster import interpolate, rasterize
+from studio.core.raster import interpolate, rasterize
 from studio.synth.skin_maps import SkinMaps
 
 __all__ = ["SubjectRenderer", "FlashImage", "lut_lookup", "BACKDROP_LINEAR", "shade", "sample_texture",

@@ -1,4 +1,5 @@
-"""A z-buffered triangle rasteriser (numba) for the virtual cameras.
+"""A z-buffered triangle rasteriser (numba): the virtual cameras' renderer (studio.synth), the
+performance-capture textures' UV atlas and visibility (studio.perfcap), the reconstruction's evaluation.
 
 Vertices are given already projected — pixel coordinates *with* the camera's lens distortion
 applied (:func:`cv2.projectPoints`) and their camera-space depth — so straight edges in the world

@@ -2,11 +2,13 @@
 
     calibrate radiometric (per camera)  →  sync (per recording)  →  calibrate geometric (per camera)
                                                              →  reconstruct (per take)
+                                                             →  perfcap (per take)
 
 The radiometric calibration comes first because the synchronisation linearises every frame
 through the camera's calibrated tone curve (:mod:`studio.sync.tone`); the geometric calibration
 reads the board sweeps as assembled flashes (so after sync); the reconstruction reads a take's
-flashes with the calibrated geometry. Tracking, textures and the per-flash maps join as they land. Each node's ``inputs`` are every
+flashes with the calibrated geometry; performance capture (the reference mesh tracked through every take,
+two textures and the chromophore maps per flash, OBJ/USD) reads the meshes. Each node's ``inputs`` are every
 file its step reads for the subject, so a re-filmed chart or an edited rig log re-runs exactly what
 depends on it; its ``version`` changes when the step's code changes what it writes.
 """
@@ -16,7 +18,7 @@ from __future__ import annotations
 from studio.app.pipeline import Node, register_node
 from studio.session.session import Session
 
-__all__ = ["RADIOMETRIC", "SYNC", "GEOMETRIC", "RECONSTRUCT"]
+__all__ = ["RADIOMETRIC", "SYNC", "GEOMETRIC", "RECONSTRUCT", "PERFCAP"]
 
 
 # -- radiometric calibration, per camera --------------------------------------------------------------
@@ -216,3 +218,51 @@ RECONSTRUCT = register_node(Node(
     "reconstruct", "Reconstruction (meshes per flash)", "take", "1",
     _reconstruct_subjects, _reconstruct_inputs, _reconstruct_outputs, _reconstruct_run, _reconstruct_params,
     after=("calibrate geometric",)))
+
+
+# -- performance capture, per take (tracked meshes, two textures, chromophore maps, exports) --------------
+def _perfcap_subjects(session: Session) -> list[str]:
+    return _reconstruct_subjects(session)
+
+
+def _perfcap_inputs(session: Session, take: str) -> list[str]:
+    """The take's reconstruction and the reference take's (the reference mesh and maps come from
+    it), and what the textures read: the take's footage, sync, geometry and radiometric models."""
+    from studio.perfcap.steps import PerfcapParams
+    from studio.reconstruct.artifacts import FOLDER
+
+    reference = PerfcapParams().reference_take
+    return (sorted({f"{FOLDER}/{take}/summary.json", f"{FOLDER}/{reference}/summary.json"})
+            + _reconstruct_inputs(session, take))
+
+
+def _perfcap_outputs(session: Session, take: str) -> list[str]:
+    from studio.perfcap.artifacts import FOLDER
+
+    return [f"{FOLDER}/{take}/summary.json"]
+
+
+def _perfcap_params(session: Session) -> dict:
+    from studio.perfcap.steps import PerfcapParams
+
+    return PerfcapParams().to_dict()
+
+
+def _perfcap_run(ctx, session: Session, takes: list[str]) -> dict[str, str]:
+    from studio.perfcap.steps import PerfcapParams, perfcap_session
+
+    reference = PerfcapParams().reference_take
+    takes = sorted(takes, key=lambda t: t != reference)   # the reference take makes the reference mesh
+    failures = {}
+    for k, take in enumerate(takes):
+        try:
+            perfcap_session(ctx.subrange(k / len(takes), (k + 1) / len(takes)), session, take)
+        except (FileNotFoundError, ValueError, KeyError) as exc:
+            failures[take] = str(exc)
+    return failures
+
+
+PERFCAP = register_node(Node(
+    "perfcap", "Performance capture (tracked meshes, textures, maps, USD)", "take", "1",
+    _perfcap_subjects, _perfcap_inputs, _perfcap_outputs, _perfcap_run, _perfcap_params,
+    after=("reconstruct",)))

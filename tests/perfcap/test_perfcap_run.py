@@ -1,0 +1,198 @@
+"""`studio run` to tracked meshes, textures, maps and exports on a tiny virtual shoot, measured
+against the virtual rig's truth (figures printed at the end of the run)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from perfcap_truth import FIGURES, material_points, rig_to_world, rms, surface_distance, to_world, true_positions
+
+from studio.perfcap.atlas import rasterize_atlas
+from studio.perfcap.reference import load_reference
+from studio.reconstruct.evaluate import face_region
+from studio.session import Session
+from studio.session.exr import read_exr
+from studio.synth.truth import GroundTruth
+
+pytestmark = pytest.mark.timeout(1800)  # the shared fixture renders and processes the shoot (minutes)
+TAKES = ("neutral", "anger")
+
+
+@pytest.fixture(scope="module")
+def ctx(processed):
+    shoot, report = processed
+    session = Session.open(shoot.session)
+    gt = GroundTruth(shoot.truth)
+    root = session.root / "perfcap"
+    summaries = {t: json.loads((root / t / "summary.json").read_text()) for t in TAKES}
+    ref = load_reference(root / "reference.npz")
+    return session, gt, root, summaries, ref, rig_to_world(session, gt)
+
+
+def _vertices(root, summaries, take):
+    return np.load(root / take / "vertices.npy", allow_pickle=False), summaries[take]["vertex_flashes"]
+
+
+def test_run_does_perfcap_for_every_take_and_records_it(processed, ctx):
+    _, report = processed
+    session, _, root, summaries, ref, _ = ctx
+    states = {(s["step"], s["subject"]): s["state"] for s in report["steps"]}
+    assert states[("perfcap", "neutral")] == "done" and states[("perfcap", "anger")] == "done"
+    kinds = {a.kind for a in session.manifest.artifacts if a.step == "perfcap"}
+    assert kinds == {"perfcap-reference", "perfcap-mesh", "perfcap-textures", "perfcap-maps", "perfcap-usd", "perfcap"}
+    for take in TAKES:
+        assert [e["flash"] for e in summaries[take]["flashes"]] == summaries[take]["vertex_flashes"]
+        assert not any(e.get("flagged") for e in summaries[take]["flashes"]), summaries[take]["flashes"]
+    FIGURES["reference mesh"] = {k: ref.meta[k] for k in ("triangles", "vertices", "charts", "boundary_edges_before_filling",
+                                                         "boundary_edges_after")}
+    FIGURES["seconds per flash (track + textures + maps + files)"] = {
+        t: [round(e["seconds"], 1) for e in summaries[t]["flashes"]] for t in TAKES}
+
+
+def test_every_flash_has_the_reference_topology(ctx):
+    import pyvista as pv
+
+    _, _, root, summaries, ref, _ = ctx
+    for take in TAKES:
+        verts, flashes = _vertices(root, summaries, take)
+        assert verts.shape == (len(flashes), ref.n_vertices, 3)
+        for f in flashes:
+            obj = pv.read(root / take / f"flash-{f:04d}" / "mesh.obj")
+            # VTK's OBJ reader gives every triangle its own corners (it splits at every v/vt pair)
+            assert obj.n_cells == len(ref.faces)
+            assert obj.active_texture_coordinates is not None
+            np.testing.assert_allclose(np.sort(np.unique(obj.points, axis=0), axis=0),
+                                       np.sort(np.unique(verts[flashes.index(f)].astype(np.float32), axis=0), axis=0),
+                                       atol=1e-3)
+
+
+def test_tracked_vertices_against_the_truth(ctx):
+    _, gt, root, summaries, ref, sim = ctx
+    f0 = ref.flash
+    cell, bary, d0 = material_points(gt, ref.take, f0, to_world(ref.vertices, sim))
+    on_face = d0 < 2.0   # vertices the fusion put on the face (hole fills and rims are not)
+    assert on_face.mean() > 0.8
+    figures = {"reference on the true surface (RMS mm, share)": (round(rms(d0[on_face]), 3), round(float(on_face.mean()), 3))}
+    for take in TAKES:
+        verts, flashes = _vertices(root, summaries, take)
+        for k, f in enumerate(flashes):
+            x = to_world(verts[k], sim)[on_face]
+            surface = rms(surface_distance(gt, take, f, x))
+            material = rms(np.linalg.norm(x - true_positions(gt, take, f, cell[on_face], bary[on_face]), axis=1))
+            figures[f"{take} flash {f}: surface / material RMS (mm)"] = (round(surface, 3), round(material, 3))
+            assert surface < 1.5, (take, f, surface)   # on the surface: what normal projection can do
+            assert material < 4.0, (take, f, material)  # tangential motion is not tracked (module docs)
+    FIGURES["tracking vs truth"] = figures
+
+
+def test_clear_texture_against_the_true_image(ctx):
+    """Where a pair sees the face well, the clear texture holds what its camera saw noise-free
+    (the truth's linear image: shading × reflectance + specular) — camcorder noise, H.264 and the
+    tracked geometry are the difference."""
+    from studio.calibration.geometric import load_rig_geometry
+    from studio.perfcap.texture import bilinear
+    from studio.reconstruct.sources import camera_from_geometry
+    from studio.synth.render import sample_texture
+
+    session, gt, root, summaries, ref, sim = ctx
+    take = "neutral"
+    f = gt.reference_flash(take)
+    verts, flashes = _vertices(root, summaries, take)
+    assert f in flashes
+    tex = read_exr(root / take / f"flash-{f:04d}" / "textures.exr")
+    sampler = rasterize_atlas(ref)
+    pts, _ = sampler.points(verts[flashes.index(f)])
+    rows, cols = sampler.rows, sampler.cols
+    contrib, score = tex["contribution"][rows, cols], tex["score"][rows, cols]
+    clear = np.stack([tex[c][rows, cols] for c in "RGB"], axis=1)
+    # the truth's face region at the material point under each texel
+    cell, bary, d = material_points(gt, take, f, to_world(pts, sim))
+    mesh = gt.mesh()
+    uv = np.einsum("kj,kjc->kc", bary, mesh.uv[mesh.faces[cell]].astype(np.float64))
+    well = (score >= 0.7) & (d < 1.0) & face_region(uv[:, 0], uv[:, 1])
+    assert well.sum() > 1000
+    geo = load_rig_geometry(session)
+    rig = {c.id: c for c in session.manifest.rig.cameras}
+    errs, errs_diffuse = [], []
+    for k, (left, _) in session.manifest.rig.pairs().items():
+        sel = well & (contrib == k)
+        if not sel.any():
+            continue
+        cam = camera_from_geometry(geo[left.id], rig[left.id])
+        truth = gt.reference(take, left.id)
+        px = cam.project(pts[sel])
+        true_rgb = bilinear(np.stack([truth[c] for c in "RGB"], axis=-1), px[:, 0], px[:, 1])
+        ws = bilinear(truth["ws"][..., None], px[:, 0], px[:, 1])
+        errs.append(np.abs(clear[sel] - true_rgb) / np.maximum(true_rgb, 1e-3))
+        errs_diffuse.append(np.abs(clear[sel] - (true_rgb - ws)) / np.maximum(true_rgb - ws, 1e-3))
+    err, err_d = np.concatenate(errs), np.concatenate(errs_diffuse)
+    FIGURES["clear texture vs true image, well seen (median / p90 relative)"] = (
+        round(float(np.median(err)), 4), round(float(np.percentile(err, 90)), 4), f"{int(well.sum())} texels")
+    FIGURES["clear texture vs true shading x reflectance (specular removed), median / p90"] = (
+        round(float(np.median(err_d)), 4), round(float(np.percentile(err_d, 90)), 4))
+    assert np.median(err) < 0.05
+
+
+def test_maps_are_finite_where_valid_and_delta_is_zero_at_the_reference(ctx):
+    _, gt, root, summaries, ref, sim = ctx
+    figures = {}
+    for take in TAKES:
+        for e in summaries[take]["flashes"]:
+            d = root / take / f"flash-{e['flash']:04d}"
+            valid = read_exr(d / "textures.exr")["valid"] > 0.5
+            maps = {n: read_exr(d / "maps" / f"{n}.exr")["Y"] for n in ("hemoglobin", "melanin", "relative_change")}
+            meta = json.loads((d / "maps" / "maps.json").read_text())
+            assert meta["maps"]["hemoglobin"]["units"].startswith("volume fraction")
+            finite = np.isfinite(maps["hemoglobin"][valid]).mean()
+            assert finite > 0.9, (take, e["flash"], finite)
+            assert not np.isfinite(maps["hemoglobin"][~valid]).any()
+            rel = maps["relative_change"][np.isfinite(maps["relative_change"])]
+            figures[f"{take} flash {e['flash']}: maps finite on valid texels, median ΔHb %"] = (
+                round(float(finite), 4), round(100 * float(np.median(rel)), 2))
+            if take == ref.take and e["flash"] == ref.flash:
+                assert np.abs(rel).max() < 1e-4   # the reference against itself
+    FIGURES["maps"] = figures
+
+
+def test_anger_delta_hemoglobin_against_the_truth(ctx):
+    """Median Δhemoglobin (%) over the face's texels of each anger flash, against the truth's at
+    the same material points (reported; the first slice asserts the sign where the truth moves)."""
+    from studio.synth.render import sample_texture
+
+    _, gt, root, summaries, ref, sim = ctx
+    sampler = rasterize_atlas(ref)
+    pts, _ = sampler.points(ref.vertices)
+    cell, bary, d = material_points(gt, ref.take, ref.flash, to_world(pts, sim))
+    mesh = gt.mesh()
+    uv = np.einsum("kj,kjc->kc", bary, mesh.uv[mesh.faces[cell]].astype(np.float64))
+    face = (d < 1.0) & face_region(uv[:, 0], uv[:, 1])
+    h0 = sample_texture(gt.hemoglobin(ref.take, ref.flash)[..., None], uv)[:, 0]
+    figures = {}
+    for e in summaries["anger"]["flashes"]:
+        f = e["flash"]
+        rel = read_exr(root / "anger" / f"flash-{f:04d}" / "maps" / "relative_change.exr")["Y"][sampler.rows, sampler.cols]
+        ok = face & np.isfinite(rel)
+        true_rel = sample_texture(gt.hemoglobin("anger", f)[..., None], uv)[:, 0] / h0 - 1
+        figures[f"anger flash {f}: median ΔHb % measured / true"] = (round(100 * float(np.median(rel[ok])), 2),
+                                                                     round(100 * float(np.median(true_rel[ok])), 2))
+    FIGURES["anger Δhemoglobin (face texels)"] = figures
+    assert figures
+
+
+def test_usd_opens_with_a_time_sample_per_flash(ctx):
+    from pxr import Usd, UsdGeom
+
+    _, _, root, summaries, ref, _ = ctx
+    for take in TAKES:
+        stage = Usd.Stage.Open(str(root / take / f"{take}.usda"))
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Take/Face"))
+        flashes = summaries[take]["vertex_flashes"]
+        assert list(mesh.GetPointsAttr().GetTimeSamples()) == [float(f) for f in flashes]
+        verts, _ = _vertices(root, summaries, take)
+        np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(flashes[-1])), verts[-1], atol=1e-3)
+        st = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st")
+        assert st.GetInterpolation() == UsdGeom.Tokens.faceVarying
+        assert len(st.GetIndices()) == 3 * len(ref.faces) and len(st.Get()) == len(ref.uv)
+        assert UsdGeom.GetStageMetersPerUnit(stage) == pytest.approx(0.001)

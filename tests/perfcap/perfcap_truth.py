@@ -2,7 +2,7 @@
 
 The session's rig frame is its geometric calibration's (cam1's optical centre and axes); the truth
 lives in the virtual rig's world frame. :func:`rig_to_world` fits the similarity between them on the
-eight camera centres (Umeyama 1991), the one place the two frames meet.
+eight cameras' orientations and centres, the one place the two frames meet.
 
 Vertex error: each reference vertex is tied to the *material point* of the true face under it at the
 reference flash (its closest point on the true mesh, as triangle + barycentric weights); at every
@@ -20,18 +20,23 @@ FIGURES: dict[str, object] = {}
 
 
 def rig_to_world(session, gt) -> tuple[float, np.ndarray, np.ndarray]:
-    """(s, R, t) with X_world = s · R · X_rig + t, from the calibrated and the true camera centres."""
+    """(s, R, t) with X_world = s · R · X_rig + t. The rotation is the mean (polar factor of the sum)
+    of every camera's R_trueᵀ · R_calibrated — the calibrated orientations are good to a few
+    hundredths of a degree, while a rotation fitted to the eight centres alone, a few mm apart
+    from the truth over a 0.5 m rig, tilts the face by ≈ 0.5° (≈ 7 mm at 750 mm, seen in the first
+    run); scale and translation then from the centres (Umeyama 1991 with R fixed)."""
     from studio.calibration.geometric import load_rig_geometry
 
     geo = load_rig_geometry(session, require_all=False)
     ids = sorted(geo)
     a = np.array([-geo[c].R.T @ geo[c].t for c in ids], float)
     b = np.array([gt.camera(c).centre for c in ids], float)
+    m = sum(np.asarray(gt.camera(c).R, float).T @ np.asarray(geo[c].R, float) for c in ids)
+    u, _, vt = np.linalg.svd(m)
+    r = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
     ma, mb = a.mean(0), b.mean(0)
-    u, sig, vt = np.linalg.svd((b - mb).T @ (a - ma) / len(a))
-    d = np.diag([1, 1, np.sign(np.linalg.det(u @ vt))])
-    r = u @ d @ vt
-    s = float(np.trace(np.diag(sig) @ d) / ((a - ma) ** 2).sum(1).mean())
+    ra = (a - ma) @ r.T
+    s = float((ra * (b - mb)).sum() / (ra * ra).sum())
     return s, r, mb - s * r @ ma
 
 

@@ -183,6 +183,7 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
     c = _Context(ctx.subrange(0.0, 0.05), s, p)
     try:
         ref_maps = c.reference_maps(ctx.subrange(0.05, 0.1))
+        setup_seconds = time.perf_counter() - t0   # the reference mesh and maps when made in this run
         tracker = Tracker(c.ref.n_vertices, c.ref.faces, p.track)
         flashes = sorted(meshes)
         frames, pngs, entries = {}, {}, []
@@ -201,6 +202,7 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
                 prev = c.ref.vertices
                 continue
             tr = tracker.track(prev, mesh)
+            stage = {"track": time.perf_counter() - tf}
             entry["tracking"] = tr.summary()
             if tr.matched.mean() < p.min_matched:
                 problems.append(f"tracking found only {tr.matched.mean():.0%} of the surface; flash flagged, "
@@ -212,10 +214,12 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
             frames[f] = tr.vertices
             sub.progress(0.3, f"{take}: flash {f}: textures")
             tex = c.textures(take, f, tr.vertices, problems)
+            stage["textures"] = time.perf_counter() - tf - sum(stage.values())
             entry["textures"] = tex.summary()
             sub.progress(0.6, f"{take}: flash {f}: chromophore maps")
             maps = invert_textures(tex.six(), tex.contribution, c.models, "temporal", ref_maps["melanin"], noise=p.noise)
             maps |= delta_maps(maps, ref_maps["hemoglobin"])
+            stage["maps"] = time.perf_counter() - tf - sum(stage.values())
             sub.progress(0.85, f"{take}: flash {f}: writing")
             d = flash_dir(c.out, take, f)
             tpath = _write_textures(d / "textures.exr", tex)
@@ -230,6 +234,7 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
                              "hemoglobin_median": float(np.median(maps["hemoglobin"][ok])) if ok.any() else None,
                              "relative_change_median": float(np.median(rel)) if rel.size else None}
             entry["seconds"] = time.perf_counter() - tf
+            entry["stage_seconds"] = stage | {"files": entry["seconds"] - sum(stage.values())}
             common = {"take": take, "flash": f}
             s.add_artifact(Artifact(f"perfcap-mesh-{take}-{f:04d}", MESH_KIND, c.rel(obj), step="perfcap",
                                     params=common | {"vertices": c.ref.n_vertices, "matched": tr.matched.mean().item()}))
@@ -248,7 +253,7 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
                         textures={f: Path(pngs[f]).relative_to(usd_dir).as_posix() for f in pngs}, take=take)
         summary = {"take": take, "flashes": entries, "vertex_flashes": order, "reference": {"take": c.ref.take, "flash": c.ref.flash,
                    **c.ref.meta}, "problems": list(c.problems), "params": p.to_dict(),
-                   "seconds": time.perf_counter() - t0, "usd": c.rel(usd)}
+                   "seconds": time.perf_counter() - t0, "setup_seconds": setup_seconds, "usd": c.rel(usd)}
         write_json_atomic(c.out / take / "summary.json", summary)
         s.add_artifact(Artifact(f"perfcap-usd-{take}", USD_KIND, c.rel(usd), step="perfcap",
                                 params={"take": take, "flashes": len(frames)}))

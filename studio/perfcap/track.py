@@ -8,10 +8,10 @@ displacements are smoothed by a Laplacian term, per iteration
 
     min_X  Σ_i w_i ‖x_i − t_i‖²  +  λ ‖L (X − X_prev)‖²                              (mm²)
 
-with t_i = x_i + ((c_i − x_i)·n_i) n_i the point-to-plane target from the closest surface point
-c_i (VTK's cell locator via pyvista ``find_closest_cell``), w_i = 1 where that point lies along
-the normal (tangential offset ≤ ``max_tangential_mm``, |offset| ≤ ``max_offset_mm``) and 0 where
-the flash did not see the vertex (it then follows its neighbours), L the uniform graph Laplacian
+with t_i = x_i + d_i n_i where the line along the vertex normal n_i meets the tangent plane of the
+flash mesh's nearest vertex c_i (normal m_i: d_i = m_i·(c_i − x_i) / m_i·n_i; scipy's k-d tree),
+w_i = 1 where c_i lies near that line (≤ ``max_tangential_mm`` off it, |d_i| ≤ ``max_offset_mm``,
+planes within 60°) and 0 where the flash did not see the vertex (it then follows its neighbours), L the uniform graph Laplacian
 of the reference (Sorkine 2006, "Differential representations for mesh processing") and λ
 ``smoothness``. The sparse system (N × N, one factorisation for the three coordinates) is solved by
 scipy's SuperLU.
@@ -83,16 +83,10 @@ class Tracker:
         self._ltl = (lap.T @ lap).tocsc()
         self.n = int(n_vertices)
 
-    def _closest(self, surface, points: np.ndarray) -> np.ndarray:
-        _, closest = surface.find_closest_cell(points, return_closest_point=True)
-        return np.asarray(closest, np.float64)
-
     def track(self, previous: np.ndarray, mesh: FlashMesh) -> TrackResult:
         """The reference's vertices on ``mesh``'s surface, starting from ``previous`` (N, 3) mm."""
-        from studio.perfcap.reference import _polydata
-
         p = self.params
-        surface = _polydata(mesh.vertices, mesh.faces)
+        surf = _Surface(mesh)
         x_prev = np.asarray(previous, np.float64)
         x = x_prev.copy()
         lam = float(p.smoothness)
@@ -100,21 +94,47 @@ class Tracker:
         matched = np.zeros(self.n, bool)
         for it in range(max(1, p.iterations)):
             n = vertex_normals(x, self.faces).astype(np.float64)
-            c = self._closest(surface, x)
-            delta = c - x
-            d = np.einsum("ij,ij->i", delta, n)
-            tangential = np.linalg.norm(delta - d[:, None] * n, axis=1)
-            matched = (np.abs(d) <= p.max_offset_mm) & (tangential <= p.max_tangential_mm)
+            d, tangential = surf.along_normal(x, n)
+            matched = np.isfinite(d) & (np.abs(d) <= p.max_offset_mm) & (tangential <= p.max_tangential_mm)
             if it == 0:
                 first_offset = float(np.median(np.abs(d[matched]))) if matched.any() else float("nan")
             if not matched.any():
                 break
-            target = x + d[:, None] * n
+            target = x + np.where(matched, d, 0.0)[:, None] * n
             w = matched.astype(float)
             # ε keeps the system definite where a whole component is unmatched (it stays put)
             a = (sp.diags(w + 1e-6) + lam * self._ltl).tocsc()
             rhs = w[:, None] * target + 1e-6 * x + lam * (self._ltl @ x_prev)
             x = splu(a).solve(rhs)
-        c = self._closest(surface, x)
-        residual = np.where(matched, np.linalg.norm(c - x, axis=1), np.nan)
+        residual = np.where(matched, surf.distance(x), np.nan)
         return TrackResult(x, matched, residual, first_offset)
+
+
+class _Surface:
+    """A flash mesh as local planes: the nearest vertex (scipy k-d tree) and its normal. The merged
+    meshes are dense (≈ 1 voxel between vertices), so the plane through the nearest vertex is the
+    surface to O(h²/R) — microns for h ≈ 1 mm on a face — and the query is milliseconds where VTK's
+    closest-cell search from Python took seconds."""
+
+    def __init__(self, mesh: FlashMesh):
+        from scipy.spatial import cKDTree
+
+        self.v = np.asarray(mesh.vertices, np.float64)
+        self.m = vertex_normals(self.v, mesh.faces).astype(np.float64)
+        self.tree = cKDTree(self.v)
+
+    def along_normal(self, x: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(signed distance along ``n`` to the nearest vertex's plane, NaN where the planes are more
+        than 60° apart; distance of that vertex off the line x + t·n) in mm."""
+        _, idx = self.tree.query(x)
+        delta = self.v[idx] - x
+        m = self.m[idx]
+        cos = np.einsum("ij,ij->i", m, n)
+        d = np.where(np.abs(cos) >= 0.5, np.einsum("ij,ij->i", m, delta) / np.where(cos == 0, 1.0, cos), np.nan)
+        along = np.einsum("ij,ij->i", delta, n)
+        return d, np.linalg.norm(delta - along[:, None] * n, axis=1)
+
+    def distance(self, x: np.ndarray) -> np.ndarray:
+        """Point-to-plane distance (mm) to the nearest vertex's tangent plane."""
+        _, idx = self.tree.query(x)
+        return np.abs(np.einsum("ij,ij->i", self.m[idx], self.v[idx] - x))

@@ -83,7 +83,7 @@ def run_perfcap(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("perfcap", help="tracked meshes, textures, chromophore maps and USD per flash",
-                       description=__doc__.split("\n\n")[0])
+                       description="Tracked meshes, two textures, chromophore maps and exports for every flash of a take.")
     p.add_argument("session", help="the session folder")
     p.add_argument("--take", help="one take (default: every take with meshes, the reference take first)")
     p.add_argument("--reference-take", default="neutral",

@@ -150,6 +150,34 @@ def test_clear_texture_against_the_true_image(ctx):
     assert all(0.5 < x < 1.5 for g in gains.values() for x in g)
 
 
+def test_seam_gradient_energy_against_the_interior(ctx):
+    """Squared log-G differences between 4-neighbour texels where the contributing pair changes
+    (seams) against where it does not (the issue's target for Poisson blending: ≤ 1.2×). Feathered
+    seams are measured, not yet meant to meet it; the bound below guards against a regression."""
+    _, _, root, summaries, _, _ = ctx
+    figures = {}
+    for take in TAKES:
+        for e in summaries[take]["flashes"]:
+            t = read_exr(root / take / f"flash-{e['flash']:04d}" / "textures.exr")
+            g = np.log(np.maximum(t["G"], 1e-4))
+            v = (t["valid"] > 0.5) & np.isfinite(t["G"])
+            seam, inner = [], []
+            for a, b in (((slice(None), slice(0, -1)), (slice(None), slice(1, None))),
+                         ((slice(0, -1), slice(None)), (slice(1, None), slice(None)))):
+                ok = v[a] & v[b]   # charts are ≥ 3 gutter texels apart: valid neighbours share a chart
+                d = (g[a] - g[b])[ok] ** 2
+                across = (t["contribution"][a] != t["contribution"][b])[ok]
+                seam.append(d[across])
+                inner.append(d[~across])
+            seam, inner = np.concatenate(seam), np.concatenate(inner)
+            assert len(seam) > 500
+            ratio = float(seam.mean() / inner.mean())
+            figures[f"{take} flash {e['flash']}: seam / interior gradient energy (mean, median)"] = (
+                round(ratio, 2), round(float(np.median(seam) / np.median(inner)), 2))
+            assert ratio < 10.0
+    FIGURES["seams (feathered)"] = figures
+
+
 def test_maps_are_finite_where_valid_and_delta_is_zero_at_the_reference(ctx):
     _, gt, root, summaries, ref, sim = ctx
     figures = {}

@@ -14,8 +14,8 @@ import sys
 from studio import __version__
 
 # Order = order in ``studio --help``.
-_SUBCOMMANDS = ["gui", "run", "chromophores", "skin", "filters", "calibrate", "sync", "reconstruct", "rig",
-                "synth", "demo"]
+_SUBCOMMANDS = ["gui", "run", "chromophores", "skin", "filters", "calibrate", "sync", "reconstruct", "perfcap",
+                "rig", "synth", "demo"]
 
 
 class CliError(Exception):

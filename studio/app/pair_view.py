@@ -50,6 +50,25 @@ def default_frame(session, take: str, camera: str | None = None, samples: int = 
     return max(levels, key=levels.get)
 
 
+def _synced_flash(session, take: str, left: str, right: str):
+    """(flash, [left, right] linear (H, W, 3) float32) of the take's middle flash that both cameras
+    recorded whole, from the strobe sync (studio sync); None when the take is not synced."""
+    from studio.sync.errors import SyncError, SyncNotFoundError
+    from studio.sync.reader import FlashReader
+
+    try:
+        reader = FlashReader(session)
+        if take not in reader.recordings() or not {left, right} <= set(reader.cameras(take)):
+            return None
+        flashes = reader.flashes(take)
+        if not flashes:
+            return None
+        flash = flashes[len(flashes) // 2]
+        return flash, [reader.image(take, flash, c).linear for c in (left, right)]
+    except (SyncError, SyncNotFoundError, FileNotFoundError, ValueError):
+        return None
+
+
 def pair_frame(ctx: Progress | None, root: str | Path, pair: int, take: str, frame: int | None = None) -> PairFrame:
     """Engine step: pair ``pair``'s frame ``frame`` of ``take`` (default: a lit one), linear and
     registered, with the pair's calibrated model. ``ValueError`` names what is missing (no
@@ -73,14 +92,24 @@ def pair_frame(ctx: Progress | None, root: str | Path, pair: int, take: str, fra
         raise ValueError(f"take {take} has no footage from {', '.join(missing)} (import it first)")
     ctx.progress(0.05, f"pair {pair}: calibrated model")
     model = pair_model(session, pair)
-    frame = default_frame(session, take, left.id) if frame is None else int(frame)
     linear, clips = [], []
-    for k, cam in enumerate((left, right)):
-        ctx.progress(0.2 + 0.3 * k, f"{cam.id}: frame {frame}")
+    synced = _synced_flash(session, take, left.id, right.id) if frame is None else None
+    if synced is not None:   # one instant for both cameras: the middle flash, assembled
+        flash, linear = synced
+        where = f"flash {flash} (assembled from the synced frames)"
+    else:
+        # without a sync the two cameras' frame k are not one instant (they start apart): the
+        # brightest frame of each camera's own video, or the frame asked for
+        where = f"frame {frame}" if frame is not None else "each camera's brightest frame (take not synced)"
+        for k, cam in enumerate((left, right)):
+            idx = default_frame(session, take, cam.id) if frame is None else int(frame)
+            ctx.progress(0.2 + 0.3 * k, f"{cam.id}: frame {idx}")
+            tone = store.load_calibration(session, cam.id).tone_curve()
+            with VideoReader(session.path(t.videos[cam.id].path)) as reader:
+                code = reader.read(min(idx, len(reader) - 1)).astype(np.float64) / 255.0
+            linear.append(tone.decode(code).astype(np.float32))
+    for cam in (left, right):
         tone = store.load_calibration(session, cam.id).tone_curve()
-        with VideoReader(session.path(t.videos[cam.id].path)) as reader:
-            code = reader.read(min(frame, len(reader) - 1)).astype(np.float64) / 255.0
-        linear.append(tone.decode(code).astype(np.float32))
         clips.append(float(np.min(tone.decode(np.ones((1, 3))))))
     ctx.progress(0.8, "registering the filtered camera onto the clear one (ECC)")
     grey = [cv2.GaussianBlur(np.clip(im.mean(axis=2), 0, None) ** (1 / 2.2), (0, 0), 1.5) for im in linear]
@@ -98,5 +127,5 @@ def pair_frame(ctx: Progress | None, root: str | Path, pair: int, take: str, fra
     pixels = np.concatenate([linear[0], filtered], axis=2)
     ctx.progress(1.0, "pair frame ready")
     return PairFrame(pixels, model, f"{session.manifest.name}: pair {pair} ({left.id} + {right.id}), take {take}, "
-                     f"frame {frame} — image space, filtered view registered by ECC (ρ = {corr:.3f})",
+                     f"{where} — image space, filtered view registered by ECC (ρ = {corr:.3f})",
                      float(corr), min(clips))

@@ -25,8 +25,12 @@ def calibrated(tmp_path_factory):
     from studio.synth.synthesize import synthesize
 
     out = tmp_path_factory.mktemp("browse")
+    from studio.session import Session
+    from studio.sync import sync_session
+
     synthesize(None, out, replace(PRESETS["tiny"], frames=3, chart_frames=3, board_frames=2), seed=2)
     root = out / "session"
+    sync_session(None, Session.open(root), ["anger"])   # its pair frames are then one instant
     calibrate_session(None, root, ["cam1", "cam2"])
     for cam in ("cam1", "cam2"):
         store.set_review(root, cam, "accepted", "sam")
@@ -63,7 +67,7 @@ def test_a_pairs_maps_without_picking_files(calibrated, main_window, qtbot):
     with qtbot.waitSignal(inspector.texture_loaded, timeout=60000):
         browser.open_pair_maps(1, "anger")
     assert "calibrated" in inspector.model.name and inspector.pixels.shape == (240, 320, 6)
-    assert "pair 1" in inspector.source_label.text()
+    assert "pair 1" in inspector.source_label.text() and "flash" in inspector.source_label.text()
     with qtbot.waitSignal(inspector.result_ready, timeout=120000):
         inspector.run("six")
     hb = inspector.result.maps.hemoglobin

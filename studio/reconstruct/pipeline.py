@@ -228,6 +228,14 @@ class Reconstructor:
         t_pairs = time.perf_counter()
         agreement = cross_check(ranges, outlier_mm=p.outlier_mm, threshold_mm=p.agreement_threshold_mm) \
             if len(ranges) > 1 else Agreement()
+        if agreement.disagreeing and len(set(ranges) - set(agreement.disagreeing)) < 2:
+            # no two pairs agree with each other: no pair is the odd one out, the rig's geometry is
+            # (a tiny calibration left cameras 1–3 mm off): keep them all, and say so — dropping
+            # them all left flashes with no mesh at all
+            worst = max(agreement.per_pair[k] for k in agreement.disagreeing)
+            problems.append(f"no two pairs agree (median |Δ| up to {worst:.2f} mm > "
+                            f"{p.agreement_threshold_mm} mm): all kept; check the geometric calibration")
+            agreement.disagreeing = []
         for k in agreement.disagreeing:
             problems.append(f"pair {k}: disagrees with every overlapping pair (median |Δ| "
                             f"{agreement.per_pair[k]:.2f} mm > {p.agreement_threshold_mm} mm): left out of the mesh")

@@ -45,6 +45,22 @@ def reconstructed_stereo_shoot(calibrated_stereo_shoot, tmp_path_factory):
     return reconstruct_copy(calibrated_stereo_shoot, tmp_path_factory.mktemp("reconstructed-shoot"))
 
 
+@pytest.fixture(scope="session")
+def tiny_shoot(tmp_path_factory):
+    """A short tiny virtual shoot with everything a shoot day has: two takes (neutral, anger) of
+    three flashes, short chart and board recordings, the multispectral capture — rendered once
+    per run (≈ 40 s); the ``studio synth --out`` folder (``session/``, ``truth/``). Read-only:
+    copy it to change it."""
+    from dataclasses import replace
+
+    from studio.synth.presets import PRESETS
+    from studio.synth.synthesize import synthesize
+
+    out = tmp_path_factory.mktemp("tiny-shoot")
+    synthesize(None, out, replace(PRESETS["tiny"], frames=3, chart_frames=3, board_frames=2), seed=2)
+    return out
+
+
 @pytest.fixture
 def studio_settings(tmp_path):
     """A QSettings stored in a temporary INI file, so tests never touch the user's layout."""

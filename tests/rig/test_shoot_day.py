@@ -21,7 +21,6 @@ from studio.session import load_manifest
 
 # it drives the calibration review panel, whose plot drawing is measured but not yet enforced
 pytestmark = [pytest.mark.gui, pytest.mark.heartbeat_report_only]
-TINY = Path("/work/data/tiny/session")
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 
 
@@ -37,14 +36,13 @@ def _shot(window, name: str, tmp_path: Path, qtbot=None) -> None:
 
 
 @pytest.fixture
-def shoot(tmp_path):
-    """A rendered session whose pair 1 was calibrated (cameras 1 and 2) but not yet reviewed."""
-    if not (TINY / "session.json").exists():
-        pytest.skip("no rendered tiny session")
+def shoot(tiny_shoot, tmp_path):
+    """A copy of the tiny shoot (tests/conftest.py) whose pair 1 was calibrated (cameras 1 and 2)
+    but not yet reviewed."""
     from studio.calibration.pipeline import calibrate_session
 
     root = tmp_path / "shoot" / "session"
-    shutil.copytree(TINY, root)
+    shutil.copytree(tiny_shoot / "session", root)
     calibrate_session(None, root, ["cam1", "cam2"])
     return root
 

@@ -24,7 +24,6 @@ from studio.session import Artifact, Session, SessionError, load_manifest, save_
 from studio.session.manifest import Take
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY = Path("/work/data/tiny")
 
 
 def _slow_reads(monkeypatch, seconds=0.3):
@@ -151,11 +150,10 @@ def test_the_lock_is_reentrant_on_its_thread(session_dir):
     assert "inner" in {a.name for a in load_manifest(session_dir)[0].artifacts}
 
 
-@pytest.mark.skipif(not (TINY / "session" / "session.json").exists(), reason="no rendered tiny session")
-def test_two_calibration_runs_on_one_session_keep_all_eight(tmp_path):
+def test_two_calibration_runs_on_one_session_keep_all_eight(tiny_shoot, tmp_path):
     """Issue 14 §4: `studio calibrate radiometric` on cameras 1–4 and 5–8 at once, while the
     manifest is edited: all 8 artifacts, and the edit kept."""
-    shutil.copytree(TINY / "session", tmp_path / "session")
+    shutil.copytree(tiny_shoot / "session", tmp_path / "session")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     runs = [subprocess.Popen([sys.executable, "-m", "studio", "calibrate", "radiometric", str(tmp_path),
                               *sum((["--camera", f"cam{c}"] for c in cams), []), "--quiet", "--json"],

@@ -137,7 +137,9 @@ def _record(root: Path, entries: dict[str, dict[str, dict]]) -> None:
 
 
 class _Keys:
-    """Subject keys of the nodes, computed once per node and in order (a key needs its upstream's)."""
+    """Subject keys of the nodes, computed once per node when first asked. Nodes run in dependency
+    order, so a node's keys are computed at its turn — after its upstream steps wrote the files it
+    reads — and never before."""
 
     def __init__(self, session: Session):
         self.session = session
@@ -159,10 +161,6 @@ class _Keys:
                 out[subject] = hashlib.sha256(blob.encode()).hexdigest()
             self.keys[node.name] = out
         return self.keys[node.name]
-
-    def forget(self, node: Node) -> None:
-        """Recompute this node's keys (and its dependents') when next asked: it just ran."""
-        self.keys.pop(node.name, None)
 
 
 def _states(session: Session, node: Node, keys: dict[str, str], ledger: dict) -> list[SubjectState]:
@@ -228,7 +226,5 @@ def run(ctx: Progress | None, session: Session | str | Path, *, until: str | Non
                 entries[s.subject] = {"key": s.key, "state": "done", "at": now}
                 report.ran.append((node.name, s.subject))
         _record(session.root, {node.name: entries})
-        for later in nodes[i + 1:]:
-            keys.forget(later)
     report.final = status(session, until if only is None else only)
     return report

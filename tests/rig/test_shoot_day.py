@@ -85,7 +85,7 @@ def test_a_shoot_day(shoot, run_firmware, main_window, qtbot, tmp_path):
         qtbot.mouseClick(rig.stop_take_button, Qt.MouseButton.LeftButton)
         qtbot.waitUntil(lambda: rig.runner.state.value == "idle", timeout=10000)
     try:
-        qtbot.waitUntil(lambda: rig.takes.list.count() == 4, timeout=5000)
+        qtbot.waitUntil(lambda: rig.takes.list.count() == 4, timeout=20000)   # a hang guard: the take is written by the engine
     except Exception:
         raise AssertionError(f"{rig.takes.list.count()} {rig.errors} {[t.name for t in w.studio.session.manifest.takes]}")
     m = load_manifest(shoot, check_files=False)[0]

@@ -14,7 +14,7 @@ import sys
 from studio import __version__
 
 # Order = order in ``studio --help``.
-_SUBCOMMANDS = ["gui", "run", "chromophores", "skin", "filters", "calibrate", "sync", "reconstruct", "perfcap",
+_SUBCOMMANDS = ["gui", "run", "chromophores", "skin", "filters", "calibrate", "sync", "reconstruct", "perfcap", "export",
                 "rig", "synth", "demo"]
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from studio.perfcap.reference import ReferenceMesh
 from studio.session.atomic import atomic_path
 
-__all__ = ["write_obj", "display_png", "write_usd"]
+__all__ = ["write_obj", "display_png", "write_usd", "new_take_stage", "define_face", "define_look", "export_stage"]
 
 
 def fill_gutters(image: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -80,18 +80,15 @@ def write_obj(path: str | Path, ref: ReferenceMesh, vertices: np.ndarray, textur
     return path
 
 
-def write_usd(path: str | Path, ref: ReferenceMesh, frames: dict[int, np.ndarray], *, fps: float,
-              textures: dict[int, str] | None = None, take: str = "") -> Path:
-    """The take as a time-sampled mesh (module docstring). ``frames`` flash → (N, 3) vertices mm;
-    ``textures`` flash → texture path relative to the USD file. Written atomically (the stage is
-    exported to a temporary file, then renamed)."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
+def new_take_stage(flashes, fps: float, take: str = ""):
+    """An in-memory stage in mm, y up, time codes = flash indices at ``fps``, with the ``/Take``
+    root (the rig frame turned 180° about x, module docstring) as its default prim."""
+    from pxr import Usd, UsdGeom
 
-    path = Path(path)
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageMetersPerUnit(stage, 0.001)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-    flashes = sorted(frames)
+    flashes = sorted(flashes)
     stage.SetStartTimeCode(flashes[0])
     stage.SetEndTimeCode(flashes[-1])
     stage.SetTimeCodesPerSecond(float(fps))
@@ -100,39 +97,84 @@ def write_usd(path: str | Path, ref: ReferenceMesh, frames: dict[int, np.ndarray
     root.AddRotateXOp().Set(180.0)  # rig y down → USD y up
     if take:
         root.GetPrim().SetCustomDataByKey("studio:take", take)
-    mesh = UsdGeom.Mesh.Define(stage, "/Take/Face")
+    return stage
+
+
+def define_face(stage, ref: ReferenceMesh, frames: dict[int, np.ndarray], path: str = "/Take/Face"):
+    """The time-sampled ``UsdGeomMesh`` (points and extent per flash, face-varying ``primvars:st``)."""
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+    mesh = UsdGeom.Mesh.Define(stage, path)
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3] * len(ref.faces)))
     mesh.CreateFaceVertexIndicesAttr(Vt.IntArray(np.asarray(ref.faces, np.int32).ravel().tolist()))
     mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
     pts, ext = mesh.CreatePointsAttr(), mesh.CreateExtentAttr()
-    for f in flashes:
+    for f in sorted(frames):
         v = np.asarray(frames[f], np.float32)
         pts.Set(Vt.Vec3fArray.FromNumpy(v), Usd.TimeCode(f))
         ext.Set(Vt.Vec3fArray([Gf.Vec3f(*map(float, v.min(0))), Gf.Vec3f(*map(float, v.max(0)))]), Usd.TimeCode(f))
     st = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying)
     st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(ref.uv, np.float32)))
     st.SetIndices(Vt.IntArray(np.asarray(ref.uv_faces, np.int32).ravel().tolist()))
-    if textures:
-        mat = UsdShade.Material.Define(stage, "/Take/Skin")
-        shader = UsdShade.Shader.Define(stage, "/Take/Skin/Surface")
-        shader.CreateIdAttr("UsdPreviewSurface")
-        reader = UsdShade.Shader.Define(stage, "/Take/Skin/st")
-        reader.CreateIdAttr("UsdPrimvarReader_float2")
-        reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
-        tex = UsdShade.Shader.Define(stage, "/Take/Skin/Clear")
-        tex.CreateIdAttr("UsdUVTexture")
-        file_in = tex.CreateInput("file", Sdf.ValueTypeNames.Asset)
-        for f in flashes:
-            if f in textures:
-                file_in.Set(Sdf.AssetPath(textures[f]), Usd.TimeCode(f))
-        tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
-        tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
-        shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(tex.ConnectableAPI(), "rgb")
-        shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.6)
-        mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
-        UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(mat)
+    return mesh
+
+
+def export_stage(stage, path: str | Path) -> Path:
+    """Write ``stage``'s root layer to ``path`` atomically (the format from the suffix: .usda
+    text, .usdc binary crate, .usd crate)."""
+    path = Path(path)
     with atomic_path(path) as tmp:  # the temporary name keeps the suffix: USD picks the format from it
         if not stage.GetRootLayer().Export(str(tmp)):
             raise OSError(f"{path}: USD export failed")
     return path
+
+
+def define_look(stage, path: str, files: dict[int, str], *, texture: str = "Texture", scale: float = 1.0,
+                bias: float = 0.0, colour_space: str = "auto", roughness: float = 0.6):
+    """A ``UsdShade.Material`` at ``path``: a ``UsdPreviewSurface`` whose diffuse colour is a
+    ``UsdUVTexture`` (``<path>/<texture>``) read at ``primvars:st``, with one time sample of
+    ``inputs:file`` per flash (``files`` flash → asset path, relative to the layer). The texture's
+    value v is shown as ``scale · v + bias`` (UsdUVTexture's own scale/bias: a map's range onto
+    [0, 1]); ``colour_space`` its ``sourceColorSpace`` (``raw`` for linear data)."""
+    from pxr import Gf, Sdf, Usd, UsdShade
+
+    mat = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/Surface")
+    shader.CreateIdAttr("UsdPreviewSurface")
+    reader = UsdShade.Shader.Define(stage, f"{path}/st")
+    reader.CreateIdAttr("UsdPrimvarReader_float2")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+    tex = UsdShade.Shader.Define(stage, f"{path}/{texture}")
+    tex.CreateIdAttr("UsdUVTexture")
+    file_in = tex.CreateInput("file", Sdf.ValueTypeNames.Asset)
+    for f in sorted(files):
+        file_in.Set(Sdf.AssetPath(files[f]), Usd.TimeCode(f))
+    tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
+    tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(colour_space)
+    tex.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set("clamp")
+    tex.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set("clamp")
+    if scale != 1.0 or bias != 0.0:
+        tex.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(scale, scale, scale, 1.0))
+        tex.CreateInput("bias", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(bias, bias, bias, 0.0))
+    tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(tex.ConnectableAPI(), "rgb")
+    shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(float(roughness))
+    mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+    return mat
+
+
+def write_usd(path: str | Path, ref: ReferenceMesh, frames: dict[int, np.ndarray], *, fps: float,
+              textures: dict[int, str] | None = None, take: str = "") -> Path:
+    """The take as a time-sampled mesh (module docstring). ``frames`` flash → (N, 3) vertices mm;
+    ``textures`` flash → texture path relative to the USD file. Written atomically (the stage is
+    exported to a temporary file, then renamed)."""
+    from pxr import UsdShade
+
+    flashes = sorted(frames)
+    stage = new_take_stage(flashes, fps, take)
+    mesh = define_face(stage, ref, frames)
+    if textures:
+        mat = define_look(stage, "/Take/Skin", textures, texture="Clear")
+        UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(mat)
+    return export_stage(stage, path)

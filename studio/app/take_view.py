@@ -79,6 +79,8 @@ class TakeView:
         self._lock = threading.Lock()
         self._vertices = None
         self._reference_mesh = None
+        self._view_names: list[str] | None = None
+        self._neutral: list[int] | None = None
 
     # -- files -----------------------------------------------------------------------------
     def textures(self, flash: int, take: str | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -108,11 +110,14 @@ class TakeView:
         return read_exr(path)["Y"]
 
     def views(self) -> list[str]:
-        """What can be shown for this take: its maps (from the first flash's folder) and the textures."""
-        folder = flash_dir(self.root, self.take, self.flashes[0]) / "maps"
-        maps = sorted(p.stem for p in folder.glob("*.exr"))
-        first = [m for m in ("delta_hemoglobin", "relative_change", "hemoglobin", "melanin") if m in maps]
-        return first + [m for m in maps if m not in first] + list(TEXTURE_VIEWS)
+        """What can be shown for this take: its maps (from the first flash's folder) and the
+        textures (read once, then kept)."""
+        if self._view_names is None:
+            folder = flash_dir(self.root, self.take, self.flashes[0]) / "maps"
+            maps = sorted(p.stem for p in folder.glob("*.exr"))
+            first = [m for m in ("delta_hemoglobin", "relative_change", "hemoglobin", "melanin") if m in maps]
+            self._view_names = first + [m for m in maps if m not in first] + list(TEXTURE_VIEWS)
+        return list(self._view_names)
 
     def atlas_size(self) -> int:
         return int(self.summary.get("params", {}).get("atlas_size", 512))
@@ -141,14 +146,17 @@ class TakeView:
             return self._models[pair]
 
     def neutral_flashes(self) -> list[int]:
-        """The reference take's flashes (melanin comes from all of them)."""
-        if self.reference_take == self.take:
-            return list(self.flashes)
-        path = self.root / self.reference_take / "summary.json"
-        if not path.is_file():
-            raise ValueError(f"the reference take {self.reference_take!r} has no performance capture; "
-                             f"run: studio perfcap {self.session.root} --take {self.reference_take}")
-        return [int(f) for f in json.loads(path.read_text())["vertex_flashes"]]
+        """The reference take's flashes (melanin comes from all of them; read once, then kept)."""
+        if self._neutral is None:
+            if self.reference_take == self.take:
+                self._neutral = list(self.flashes)
+            else:
+                path = self.root / self.reference_take / "summary.json"
+                if not path.is_file():
+                    raise ValueError(f"the reference take {self.reference_take!r} has no performance capture; "
+                                     f"run: studio perfcap {self.session.root} --take {self.reference_take}")
+                self._neutral = [int(f) for f in json.loads(path.read_text())["vertex_flashes"]]
+        return list(self._neutral)
 
     def roi_curve(self, roi: Roi, ctx=None) -> dict:
         """The ROI's hemoglobin over the take (module docstring). Returns ``flashes`` (F,),

@@ -70,8 +70,12 @@ def test_rois_draw_the_models_time_curves_for_both_takes(panel, qtbot):
         item_a.setPos([item_a.pos().x() + 4, item_a.pos().y()])   # emits sigRegionChangeFinished
     assert item_b.pos() == item_a.pos()
     assert panel.rois[1][0].cols[0] == rois[1].cols[0] + 4
-    if os.environ.get("STUDIO_SCREENSHOTS"):
-        panel.window.resize(1366, 768)
-        qtbot.wait(300)
-        out = Path(__file__).resolve().parents[2] / "docs" / "img" / "take-inspector.png"
-        panel.window.grab().save(str(out))
+    if os.environ.get("STUDIO_SCREENSHOTS"):   # the README's picture: the last flash, the activity dock closed
+        panel.window.docks["activity"].hide()
+        panel.window.resize(1500, 1000)
+        last = len(a.flashes) - 1
+        with qtbot.waitSignal(panel.flash_shown, timeout=60000, check_params_cb=lambda i: i == last):
+            panel.slider.setValue(last)
+        qtbot.wait(500)
+        out = Path(os.environ.get("STUDIO_SCREENSHOTS_DIR", Path(__file__).resolve().parents[2] / "docs" / "img"))
+        assert panel.grab().save(str(out / "take-inspector.png"))

@@ -79,3 +79,25 @@ def test_rois_draw_the_models_time_curves_for_both_takes(panel, qtbot):
         qtbot.wait(500)
         out = Path(os.environ.get("STUDIO_SCREENSHOTS_DIR", Path(__file__).resolve().parents[2] / "docs" / "img"))
         assert panel.grab().save(str(out / "take-inspector.png"))
+
+
+def test_the_export_dialog_writes_a_scene_that_opens(panel, qtbot, tmp_path):
+    from pxr import Usd, UsdGeom
+
+    dialog = panel.open_export_dialog()
+    assert dialog.take.currentText() == "anger"
+    assert dialog.path.text().endswith("exports/anger/anger.usdc")
+    dialog.path.setText(str(tmp_path / "from-dialog.usda"))
+    dialog.obj.setChecked(False)
+    dialog.ply.setChecked(False)
+    for name, box in dialog.maps.items():
+        box.setChecked(name == "delta_hemoglobin")
+    with qtbot.waitSignal(dialog.exported, timeout=120000) as got:
+        dialog.export_button.click()
+    summary = got.args[0]
+    assert summary["looks"] == ["clear", "delta_hemoglobin", "filtered"] and "from-dialog.usda" in dialog.message.text()
+    stage = Usd.Stage.Open(str(tmp_path / "from-dialog.usda"))
+    assert UsdGeom.Mesh(stage.GetPrimAtPath("/Take/Face")).GetPointsAttr().GetNumTimeSamples() == len(panel.views[0].flashes)
+    assert not (tmp_path / "from-dialog_files" / "obj").exists()
+    assert panel.busy_reason() is None
+    dialog.close()

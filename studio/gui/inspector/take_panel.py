@@ -92,6 +92,12 @@ class TakeInspectorPanel(QWidget):
             top.addWidget(w)
         top.addWidget(self.add_roi_button)
         top.addStretch(1)
+        self.export_button = QPushButton("Export USD…")
+        self.export_button.setToolTip("The take as a USD scene (mesh over time, textures and maps as EXR, "
+                                      "the rig's cameras) and OBJ/PLY per flash: studio export")
+        self.export_button.clicked.connect(self.open_export_dialog)
+        self.export_dialog = None
+        top.addWidget(self.export_button)
 
         self.map_a, self.map_b = MapView(), MapView()
         self.titles = [QLabel(), QLabel()]
@@ -387,13 +393,26 @@ class TakeInspectorPanel(QWidget):
         self.curves.set_curve(roi.name, side, colour, curve, label)
         self.curve_ready.emit(roi.name, side)
 
+    def open_export_dialog(self):
+        """The export dialog for the left take (studio.gui.inspector.export_dialog)."""
+        from studio.gui.inspector.export_dialog import ExportDialog
+
+        if self.session is None or not self.take_views:
+            self._show_problem("Open a session with a processed take first.")
+            return None
+        self.export_dialog = ExportDialog(self.window, self.session, list(self.take_views), self.take_a.currentText(),
+                                          parent=self)
+        self.export_dialog.show()
+        return self.export_dialog
+
     # -- panel protocol ----------------------------------------------------------------------
     def _show_problem(self, message: str) -> None:
         self.status.setText(message)
         self.problem.emit(message)
 
     def busy_reason(self) -> str | None:
-        return None
+        d = self.export_dialog
+        return "an export is running" if d is not None and d.bridge is not None else None
 
     def shutdown(self) -> None:
         self.timer.stop()

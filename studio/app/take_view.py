@@ -80,6 +80,8 @@ class TakeView:
         self._vertices = None
         self._reference_mesh = None
         self._view_names: list[str] | None = None
+        self._trees: dict = {}
+        self._sampler = None
         self._neutral: list[int] | None = None
 
     # -- files -----------------------------------------------------------------------------
@@ -135,6 +137,45 @@ class TakeView:
         if self._vertices is None:
             self._vertices = np.load(self.root / self.take / "vertices.npy", allow_pickle=False)
         return self._vertices[self.flashes.index(flash)]
+
+    # -- the mesh ↔ map link ----------------------------------------------------------------
+    def texel_at_point(self, flash: int, point) -> tuple[int, int, float]:
+        """The atlas texel (row, col) under a rig point (mm) at ``flash`` — a vertex picked in the
+        mesh viewer — and the distance (mm) from the point to the tracked vertex it was tied to:
+        the nearest tracked vertex (scipy k-d tree), one of its UV corners (texel centre
+        convention of :mod:`studio.perfcap.atlas`)."""
+        from scipy.spatial import cKDTree
+
+        key = ("tree", flash)
+        with self._lock:
+            tree = self._trees.get(key)
+            if tree is None:
+                tree = self._trees[key] = cKDTree(self.vertices(flash))
+        d, v = tree.query(np.asarray(point, float).reshape(3))
+        ref = self.reference_mesh()
+        corner = int(np.flatnonzero(ref.uv_vertex == v)[0])
+        u, w = (float(x) for x in ref.uv[corner])
+        S = int(ref.atlas_size)
+        return (int(np.clip(np.floor((1.0 - w) * S), 0, S - 1)), int(np.clip(np.floor(u * S), 0, S - 1)), float(d))
+
+    def point_at_texel(self, flash: int, row: int, col: int) -> np.ndarray | None:
+        """The rig point (3,) mm of texel (row, col) on the tracked mesh at ``flash`` (the atlas's
+        triangle and barycentric weights, :func:`studio.perfcap.atlas.rasterize_atlas`, made once);
+        None for a texel off the atlas's charts."""
+        from studio.perfcap.atlas import rasterize_atlas
+
+        with self._lock:
+            if self._sampler is None:
+                sampler = rasterize_atlas(self.reference_mesh())
+                index = np.full((sampler.size, sampler.size), -1, np.int64)
+                index[sampler.rows, sampler.cols] = np.arange(sampler.rows.size)
+                self._sampler = (sampler, index)
+        sampler, index = self._sampler
+        k = int(index[row, col]) if 0 <= row < sampler.size and 0 <= col < sampler.size else -1
+        if k < 0:
+            return None
+        v = self.vertices(flash)[sampler.faces[sampler.face[k]]]
+        return np.asarray(sampler.bary[k] @ v, float)
 
     # -- ROI time curves ---------------------------------------------------------------------
     def model(self, pair: int):

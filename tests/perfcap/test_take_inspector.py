@@ -101,3 +101,26 @@ def test_the_export_dialog_writes_a_scene_that_opens(panel, qtbot, tmp_path):
     assert not (tmp_path / "from-dialog_files" / "obj").exists()
     assert panel.busy_reason() is None
     dialog.close()
+
+
+def test_a_mesh_pick_probes_its_texel_and_a_texel_click_asks_the_mesh(panel, qtbot):
+    from PySide6.QtCore import QPointF, Qt
+
+    a = panel.views[0]
+    roi = face_window(a, 16)
+    r, c = roi.rows[0] + 8, roi.cols[0] + 8
+    f = a.flashes[-1]
+    point = a.point_at_texel(f, r, c)
+    with qtbot.waitSignal(panel.texel_linked, timeout=60000) as got:
+        panel.link_pick("anger", f, point)
+    row, col = got.args
+    assert abs(row - r) <= 2 and abs(col - c) <= 2 and panel.map_a.pinned and panel.map_b.pinned
+    qtbot.waitUntil(lambda: panel.titles[0].text() == f"anger · flash {f}", timeout=60000)   # the timeline followed
+    # a click on a texel of the left map: the tracked mesh's point there, for the mesh viewer
+    mv = panel.map_a
+    at = mv.graphics.mapFromScene(mv.view.mapViewToScene(QPointF(c + 0.5, r + 0.5)))
+    with qtbot.waitSignal(panel.mesh_point_requested, timeout=60000) as asked:
+        qtbot.mouseClick(mv.graphics.viewport(), Qt.MouseButton.LeftButton, pos=at)
+    take, flash, p = asked.args
+    assert (take, flash) == ("anger", f)
+    np.testing.assert_allclose(p, a.point_at_texel(f, r, c))

@@ -83,3 +83,23 @@ def test_playback_scrubs_and_wraps():
     p.seek(99)
     assert seen == [(2, 5), (0, 3), (2, 5)]
     assert p.flash == 5
+
+
+def test_mesh_points_and_texels_map_to_each_other(takes):
+    _, views = takes
+    a = views["anger"]
+    f = a.flashes[-1]
+    roi = face_window(a, 16)
+    rows = np.arange(*roi.rows)
+    cols = np.arange(*roi.cols)
+    back = []
+    for r in rows[::5]:
+        for c in cols[::5]:
+            p = a.point_at_texel(f, int(r), int(c))
+            assert p is not None
+            r2, c2, d = a.texel_at_point(f, p)
+            back.append((abs(r2 - r), abs(c2 - c), d))
+    back = np.array(back)
+    # a texel's point goes back to the texel of its nearest vertex: within a triangle's size
+    assert np.median(back[:, :2].max(axis=1)) <= 2 and back[:, 2].max() < 3.0
+    assert a.point_at_texel(f, 0, 0) is None or np.isfinite(a.point_at_texel(f, 0, 0)).all()

@@ -58,6 +58,8 @@ class TakeInspectorPanel(QWidget):
     ``flash_shown(index)`` once a flash's maps are on screen, ``curve_ready(roi, side)``."""
 
     takes_listed = Signal(list)
+    mesh_point_requested = Signal(str, int, object)   # take, flash, rig point (3,) mm: a texel clicked
+    texel_linked = Signal(int, int)                   # row, col probed from a mesh-viewer pick
     flash_shown = Signal(int)
     curve_ready = Signal(str, str)
     problem = Signal(str)
@@ -105,6 +107,7 @@ class TakeInspectorPanel(QWidget):
         for title, mv in zip(self.titles, (self.map_a, self.map_b)):
             mv.roi.hide()   # this panel's ROIs are its own (several, mirrored on both sides)
             mv.probed.connect(self._probed)
+            mv.graphics.scene().sigMouseClicked.connect(lambda ev, mv=mv: self._map_clicked(mv, ev))
             box = QWidget()
             lay = QVBoxLayout(box)
             lay.setContentsMargins(0, 0, 0, 0)
@@ -308,6 +311,71 @@ class TakeInspectorPanel(QWidget):
             v = mv.data[row, col]
             parts.append(f"{tv.take}: {'off the face' if not np.isfinite(v) else f'{v:.3f} {unit}'}")
         self.probe_label.setText(f"texel ({row}, {col}): " + " · ".join(parts) if parts else "")
+
+    # -- the mesh viewer link ----------------------------------------------------------------
+    def _map_clicked(self, mv, event) -> None:
+        """A texel clicked: its point on the tracked mesh (worker) → the mesh viewer picks there."""
+        if event.button() != Qt.MouseButton.LeftButton:
+            return
+        hit = mv.texel_at(event.scenePos())
+        side = 0 if mv is self.map_a else 1
+        tv = self.views[side]
+        if hit is None or tv is None:
+            return
+        flash = tv.flashes[min(self.playback.index, len(tv.flashes) - 1)]
+        bridge = self.window.engine_bridge.create(lambda ctx: tv.point_at_texel(flash, *hit), name="texel → mesh")
+        bridge.finished.connect(lambda p: p is not None and self._request_mesh_point(tv.take, flash, p))
+        self.window.engine_bridge.start(bridge)
+
+    def _request_mesh_point(self, take: str, flash: int, point) -> None:
+        self.mesh_point_requested.emit(take, flash, point)
+        viewer = getattr(self.window, "panels", {}).get("viewer")
+        if viewer is None or not hasattr(viewer, "pick_point") or viewer.model.session is None \
+                or flash not in viewer.model.flashes(take):
+            return   # no mesh viewer on this session's take: the signal is all
+        self._connect_viewer(viewer)
+        if viewer.model.take == take and viewer.model.flash == flash and viewer.scene is not None:
+            viewer.pick_point(np.asarray(point))
+        else:   # the viewer loads the flash first (on its worker), then picks
+            self._pending_pick = (take, flash, np.asarray(point))
+            viewer.show_flash(take, flash)
+
+    def _connect_viewer(self, viewer) -> None:
+        if getattr(self, "_viewer_connected", False):
+            return
+        self._viewer_connected = True
+        self._pending_pick = None
+
+        def shown(take, flash):
+            pend, self._pending_pick = self._pending_pick, None
+            if pend is not None and pend[:2] == (take, flash):
+                viewer.pick_point(pend[2])
+
+        viewer.scene_shown.connect(shown)
+        viewer.pick_shown.connect(lambda info: info is not None and self.link_pick(
+            viewer.model.take, viewer.model.flash, info.position))
+
+    def link_pick(self, take: str, flash: int, point) -> None:
+        """A point picked on the mesh (rig mm, at ``take``'s ``flash``) → the texel under it, probed
+        on both sides, the timeline at that flash (the texel found on a worker: a k-d tree)."""
+        side = next((k for k, tv in enumerate(self.views) if tv is not None and tv.take == take), None)
+        if side is None or flash not in self.views[side].flashes:
+            self.probe_label.setText(f"the mesh pick is on {take} flash {flash}, not a take shown here")
+            return
+        tv = self.views[side]
+        bridge = self.window.engine_bridge.create(lambda ctx: tv.texel_at_point(flash, point), name="mesh → texel")
+
+        def done(hit):
+            row, col, d = hit
+            if side == 0:
+                self.playback.seek(tv.flashes.index(flash))
+            for mv in (self.map_a, self.map_b):
+                mv.probe(row, col, pin=True)
+            self.probe_label.setText(self.probe_label.text() + f"  (mesh pick, {d:.2f} mm from the tracked vertex)")
+            self.texel_linked.emit(row, col)
+
+        bridge.finished.connect(done)
+        self.window.engine_bridge.start(bridge)
 
     # -- ROIs and their curves ---------------------------------------------------------------
     def add_roi(self, rows: tuple[int, int] | None = None, cols: tuple[int, int] | None = None) -> Roi:

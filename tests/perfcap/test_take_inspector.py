@@ -124,3 +124,28 @@ def test_a_mesh_pick_probes_its_texel_and_a_texel_click_asks_the_mesh(panel, qtb
     take, flash, p = asked.args
     assert (take, flash) == ("anger", f)
     np.testing.assert_allclose(p, a.point_at_texel(f, r, c))
+
+
+@pytest.mark.skipif(not os.environ.get("DISPLAY"), reason="the mesh viewer's VTK view needs an X server (xvfb-run)")
+def test_the_mesh_viewer_and_the_take_inspector_follow_each_other(processed, main_window, qtbot):
+    """A texel asked of the mesh: the real mesh viewer loads that flash and picks the point (within
+    its pick tolerance of the reconstructed surface); its pick comes back as the texel."""
+    shoot, _ = processed
+    takes, viewer = main_window.panels["takes"], main_window.panels["viewer"]
+    main_window.show_panel("viewer")
+    with qtbot.waitSignal(viewer.scene_shown, timeout=180000):
+        main_window.open_session(shoot.session)
+    qtbot.waitUntil(lambda: takes.views[0] is not None and takes.map_a.data is not None, timeout=60000)
+    a = takes.views[0]
+    roi = face_window(a, 16)
+    r, c, f = roi.rows[0] + 8, roi.cols[0] + 8, a.flashes[-1]
+    point = a.point_at_texel(f, r, c)
+    linked = []
+    takes.texel_linked.connect(lambda row, col: linked.append((row, col)))
+    with qtbot.waitSignals([viewer.pick_shown, takes.texel_linked], timeout=180000):
+        takes._request_mesh_point("anger", f, point)   # what a click on texel (r, c) sends (tested above)
+    assert (viewer.scene.take, viewer.scene.flash) == ("anger", f)
+    info = viewer.model.pick(viewer.scene, point)
+    assert info is not None and info.distance_mm < 3.0
+    row, col = linked[-1]
+    assert abs(row - r) <= 3 and abs(col - c) <= 3

@@ -334,10 +334,13 @@ class TakeInspectorPanel(QWidget):
                 or flash not in viewer.model.flashes(take):
             return   # no mesh viewer on this session's take: the signal is all
         self._connect_viewer(viewer)
-        if viewer.model.take == take and viewer.model.flash == flash and viewer.scene is not None:
+        scene = viewer.scene
+        if scene is not None and (scene.take, scene.flash) == (take, flash):
             viewer.pick_point(np.asarray(point))
         else:   # the viewer loads the flash first (on its worker), then picks
             self._pending_pick = (take, flash, np.asarray(point))
+            if viewer.model.take != take:
+                viewer.take_box.setCurrentText(take)   # the viewer's own take chooser (its timeline follows)
             viewer.show_flash(take, flash)
 
     def _connect_viewer(self, viewer) -> None:
@@ -352,8 +355,8 @@ class TakeInspectorPanel(QWidget):
                 viewer.pick_point(pend[2])
 
         viewer.scene_shown.connect(shown)
-        viewer.pick_shown.connect(lambda info: info is not None and self.link_pick(
-            viewer.model.take, viewer.model.flash, info.position))
+        viewer.pick_shown.connect(lambda info: info is not None and viewer.scene is not None and self.link_pick(
+            viewer.scene.take, viewer.scene.flash, info.position))
 
     def link_pick(self, take: str, flash: int, point) -> None:
         """A point picked on the mesh (rig mm, at ``take``'s ``flash``) → the texel under it, probed

@@ -207,3 +207,84 @@ def test_bad_requests_are_named_and_a_cancel_leaves_no_scene(processed, tmp_path
         export_take(StopAfterFirstFlash(), shoot.session, "anger", usd)
     assert not usd.exists()
     assert not any(a.params.get("usd") == str(usd) for a in Session.open(shoot.session).manifest.artifacts)
+
+
+def _render_looks(usd, out, looks=("clear", "hemoglobin", "delta_hemoglobin"), camera="cam1"):
+    """The exported scene read back with pxr and drawn by VTK through its own USD camera, one look
+    per view (the material's texture file at the last flash, its scale/bias): docs/img/export-usd.png."""
+    import pyvista as pv
+    from matplotlib import colormaps
+    from pxr import Gf, Usd, UsdGeom, UsdShade
+
+    stage = Usd.Stage.Open(str(usd))
+    face_prim = stage.GetPrimAtPath("/Take/Face")
+    face = UsdGeom.Mesh(face_prim)
+    t = Usd.TimeCode(face.GetPointsAttr().GetTimeSamples()[-1])
+    to_world = np.array(face.ComputeLocalToWorldTransform(t))
+    pts = np.array(face.GetPointsAttr().Get(t), np.float64) @ to_world[:3, :3] + to_world[3, :3]
+    tri = np.array(face.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3)
+    st = UsdGeom.PrimvarsAPI(face).GetPrimvar("st")
+    uv = np.array(st.Get())[np.array(st.GetIndices())]
+    corners = pts[tri.ravel()]
+    mesh = pv.PolyData(corners, np.hstack([np.full((len(tri), 1), 3), np.arange(3 * len(tri)).reshape(-1, 3)]).ravel())
+    mesh.active_texture_coordinates = uv.astype(np.float32)
+    cam = UsdGeom.Camera(stage.GetPrimAtPath(f"/Take/Rig/{camera}"))
+    m = cam.ComputeLocalToWorldTransform(t)
+    pos = np.array(m.ExtractTranslation())
+    fwd = np.array(m.TransformDir(Gf.Vec3d(0, 0, -1)))
+    up = np.array(m.TransformDir(Gf.Vec3d(0, 1, 0)))
+    g = cam.GetCamera(t)
+    vfov = float(np.degrees(2 * np.arctan(g.verticalAperture / 2 / g.focalLength)))
+    vset = face_prim.GetVariantSets().GetVariantSet("look")
+    plotter = pv.Plotter(off_screen=True, shape=(1, len(looks)), window_size=(440 * len(looks), 520), border=False)
+    for k, look in enumerate(looks):
+        vset.SetVariantSelection(look)
+        mat, _ = UsdShade.MaterialBindingAPI(face_prim).ComputeBoundMaterial()
+        tex = UsdShade.Shader(mat.ComputeSurfaceSource()[0].GetInput("diffuseColor").GetConnectedSources()[0][0]
+                              .source.GetPrim())
+        data = read_exr(usd.parent / tex.GetInput("file").GetAttr().Get(t).path)
+        scale = tex.GetInput("scale").Get() if tex.GetInput("scale") else None
+        if "Y" in data:
+            v = np.clip(data["Y"] * scale[0] + tex.GetInput("bias").Get()[0], 0, 1)
+            cmap = "coolwarm" if look == "delta_hemoglobin" else "inferno"
+            rgb = colormaps[cmap](v)[..., :3]
+        else:
+            rgb = np.stack([data[c] for c in "RGB"], -1)
+            rgb = np.clip(rgb / np.percentile(rgb[data["A"] > 0.5], 99), 0, 1) ** (1 / 2.2)
+        plotter.subplot(0, k)
+        plotter.set_background("#1e1e1e")
+        plotter.add_mesh(mesh, texture=pv.Texture(np.ascontiguousarray((rgb * 255).astype(np.uint8))),
+                         smooth_shading=False, lighting=False)
+        plotter.add_text(f"look: {look}", font_size=10, color="white")
+        plotter.camera.position, plotter.camera.focal_point, plotter.camera.up = pos, pos + 500 * fwd, up
+        plotter.camera.view_angle = vfov
+        plotter.camera.zoom(1.3)   # the rig camera sees the head and shoulders; the face fills the view
+    vset.SetVariantSelection("clear")
+    plotter.screenshot(str(out))
+    plotter.close()
+    return out
+
+
+def test_the_scene_renders_through_its_own_camera(exported, tmp_path):
+    """Drawn from the scene alone (pxr reads, VTK draws): the face covers the middle of the rig
+    camera's view in every look — the camera, the mesh and the bindings agree."""
+    import os
+
+    from PIL import Image
+
+    _, usd, _ = exported
+    out = _render_looks(usd, tmp_path / "export-usd.png")
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    w = img.shape[1] // 3
+    for k in range(3):
+        view = img[:, k * w:(k + 1) * w]
+        h, ww = view.shape[:2]
+        middle = view[h // 3: 2 * h // 3, ww // 3: 2 * ww // 3]
+        background = np.array([0x1e, 0x1e, 0x1e])
+        assert (np.abs(middle - background).sum(-1) > 30).mean() > 0.5, k
+    if os.environ.get("STUDIO_SCREENSHOTS"):
+        import shutil
+        from pathlib import Path
+
+        dst = Path(os.environ.get("STUDIO_SCREENSHOTS_DIR", Path(__file__).resolve().parents[2] / "docs" / "img"))
+        shutil.copy(out, dst / "export-usd.png")

@@ -172,7 +172,7 @@ def export_take(ctx, session, take: str, usd_path: str | Path | None = None,
     summary_path = out / take / "summary.json"
     if not summary_path.is_file():
         raise ExportError(f"take {take!r} has no performance capture; run: studio perfcap {s.root} --take {take}")
-    usd = _check_usd_path(Path(usd_path) if usd_path else default_usd_path(s, take))
+    usd = _check_usd_path((Path(usd_path).expanduser() if usd_path else default_usd_path(s, take)).resolve())
     perf = json.loads(summary_path.read_text())
     flashes = [int(f) for f in perf["vertex_flashes"]]
     verts = np.load(out / take / "vertices.npy", allow_pickle=False)

@@ -6,6 +6,8 @@
     perfcap/<take>/flash-NNNN/maps/         chromophore maps as EXR, units in the headers (``perfcap-maps``)
     perfcap/<take>/<take>.usda              the take as one time-sampled mesh (``perfcap-usd``)
     perfcap/<take>/summary.json             per flash: tracking, texture and map figures (``perfcap``)
+    exports/<take>/<name>.export.json       a ``studio export`` record, and the scene when inside the
+                                            session (``perfcap-export``, :mod:`studio.perfcap.export_take`)
 
 Every artifact has ``params["take"]``; the per-flash ones ``params["flash"]``.
 """

@@ -123,7 +123,9 @@ def test_a_mesh_pick_probes_its_texel_and_a_texel_click_asks_the_mesh(panel, qtb
         qtbot.mouseClick(mv.graphics.viewport(), Qt.MouseButton.LeftButton, pos=at)
     take, flash, p = asked.args
     assert (take, flash) == ("anger", f)
-    np.testing.assert_allclose(p, a.point_at_texel(f, r, c))
+    hit = mv.texel_at(mv.graphics.mapToScene(at))   # the texel under the click's whole pixel (≈ a texel a pixel)
+    assert abs(hit[0] - r) <= 1 and abs(hit[1] - c) <= 1
+    np.testing.assert_allclose(p, a.point_at_texel(f, *hit))
 
 
 @pytest.mark.skipif(not os.environ.get("DISPLAY"), reason="the mesh viewer's VTK view needs an X server (xvfb-run)")

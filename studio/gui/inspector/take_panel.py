@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QPushButton, QSlider, QSplitter, QVBoxLayout,
                                QWidget)
 
@@ -101,8 +102,46 @@ class TakeInspectorPanel(QWidget):
         self.export_dialog = None
         top.addWidget(self.export_button)
 
-        self.map_a, self.map_b = MapView(), MapView()
+        self.map_a = self.map_b = self.curves = None   # made by _build_views
         self.titles = [QLabel(), QLabel()]
+
+        self.play_button = QPushButton("▶ Play")
+        self.play_button.setCheckable(True)
+        self.play_button.setToolTip("Play the take's flashes (Space, in this panel)")
+        play = QShortcut(QKeySequence("Space"), self, context=Qt.ShortcutContext.WidgetWithChildrenShortcut)
+        play.activated.connect(self.play_button.toggle)
+        self.play_button.toggled.connect(self._play_toggled)
+        self.slider = QSlider(Qt.Orientation.Horizontal)
+        self.slider.setToolTip("Scrub the take's flashes")
+        self.slider.valueChanged.connect(self.playback.seek)
+        self.flash_label = QLabel("no take")
+        self.flash_label.setMinimumWidth(220)
+        self.timer = QTimer(self)
+        self.timer.timeout.connect(self._tick)
+        timeline = QHBoxLayout()
+        timeline.addWidget(self.play_button)
+        timeline.addWidget(self.slider, 1)
+        timeline.addWidget(self.flash_label)
+
+        self.probe_label = QLabel("")
+        self.status = QLabel("Open a session with a processed take (studio perfcap).")
+        self.status.setWordWrap(True)
+
+        self.split = QSplitter(Qt.Orientation.Vertical)
+        lay = QVBoxLayout(self)
+        lay.addLayout(top)
+        lay.addWidget(self.split, 1)
+        lay.addLayout(timeline)
+        lay.addWidget(self.probe_label)
+        lay.addWidget(self.status)
+        self._build_views()
+        self.split.hide()   # shown with the first processed take: an empty panel paints no pyqtgraph scene
+
+    def _build_views(self) -> None:
+        """The two map views and the curves plot (made with the panel, at start-up)."""
+        if self.map_a is not None:
+            return
+        self.map_a, self.map_b = MapView(), MapView()
         sides = QSplitter(Qt.Orientation.Horizontal)
         for title, mv in zip(self.titles, (self.map_a, self.map_b)):
             mv.roi.hide()   # this panel's ROIs are its own (several, mirrored on both sides)
@@ -117,41 +156,12 @@ class TakeInspectorPanel(QWidget):
             sides.addWidget(box)
         self.map_b.view.setXLink(self.map_a.view)
         self.map_b.view.setYLink(self.map_a.view)
-
-        self.play_button = QPushButton("▶ Play")
-        self.play_button.setCheckable(True)
-        self.play_button.setToolTip("Play the take's flashes (Space)")
-        self.play_button.setShortcut("Space")
-        self.play_button.toggled.connect(self._play_toggled)
-        self.slider = QSlider(Qt.Orientation.Horizontal)
-        self.slider.setToolTip("Scrub the take's flashes")
-        self.slider.valueChanged.connect(self.playback.seek)
-        self.flash_label = QLabel("no take")
-        self.flash_label.setMinimumWidth(220)
-        self.timer = QTimer(self)
-        self.timer.timeout.connect(self._tick)
-        timeline = QHBoxLayout()
-        timeline.addWidget(self.play_button)
-        timeline.addWidget(self.slider, 1)
-        timeline.addWidget(self.flash_label)
-
         self.curves = TimeCurves()
         self.curves.seek_requested.connect(self._seek_flash)
-        self.probe_label = QLabel("")
-        self.status = QLabel("Open a session with a processed take (studio perfcap).")
-        self.status.setWordWrap(True)
-
-        split = QSplitter(Qt.Orientation.Vertical)
-        split.addWidget(sides)
-        split.addWidget(self.curves)
-        split.setStretchFactor(0, 3)
-        split.setStretchFactor(1, 2)
-        lay = QVBoxLayout(self)
-        lay.addLayout(top)
-        lay.addWidget(split, 1)
-        lay.addLayout(timeline)
-        lay.addWidget(self.probe_label)
-        lay.addWidget(self.status)
+        self.split.addWidget(sides)
+        self.split.addWidget(self.curves)
+        self.split.setStretchFactor(0, 3)
+        self.split.setStretchFactor(1, 2)
 
     # -- session and takes -------------------------------------------------------------------
     def open_session(self, path) -> None:
@@ -179,6 +189,7 @@ class TakeInspectorPanel(QWidget):
             box.clear()
             box.addItems(extra + takes)
             box.blockSignals(False)
+        self.split.setVisible(bool(takes))
         if not takes:
             self.status.setText(f"No take of {session.root} has a performance capture yet; "
                                 f"run: studio perfcap {session.root}")

@@ -143,8 +143,10 @@ def pytest_runtest_teardown(item):
 def pytest_terminal_summary(terminalreporter):
     try:
         from heartbeat import REPORTS
+        import stall_profile
     except ImportError:
         return
+    stall_profile.write_report(terminalreporter)
     if not REPORTS:
         return
     tr = terminalreporter

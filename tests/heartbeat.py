@@ -94,12 +94,19 @@ class Heartbeat:
         self.timer = QTimer()
         self.timer.setInterval(INTERVAL_MS)
         self.timer.timeout.connect(self._tick)
+        self.profiler = None
+        import stall_profile
+
+        if stall_profile.enabled():   # opt-in: what the GUI thread did in each late tick
+            self.profiler = stall_profile.StallProfiler(self.gui_ident, test)
 
     def start(self) -> "Heartbeat":
         self._wall, self._cpu = time.perf_counter(), time.thread_time()
         self.timer.start()
         self._monitor = threading.Thread(target=self._watch, name="heartbeat-monitor", daemon=True)
         self._monitor.start()
+        if self.profiler is not None:
+            self.profiler.start()
         return self
 
     def stop(self) -> Report:
@@ -110,11 +117,15 @@ class Heartbeat:
         self._tick()
         self._stop.set()
         self._monitor.join(1.0)
+        if self.profiler is not None:
+            self.profiler.stop()
         return self.report
 
     def _tick(self) -> None:
         wall, cpu = time.perf_counter(), time.thread_time()
         dw, dc = wall - self._wall, cpu - self._cpu
+        if self.profiler is not None:
+            self.profiler.gap(self._wall, wall, dc)
         self._wall, self._cpu = wall, cpu
         r = self.report
         r.ticks += 1

@@ -17,8 +17,11 @@ def make_app(argv: list[str] | None = None) -> QApplication:
     app = QApplication.instance() or QApplication(argv if argv is not None else sys.argv[:1])
     app.setApplicationName("studio")
     app.setOrganizationName("six-primary-studio")
-    # Row-major images (our arrays are (rows, cols)), antialiased curves.
-    pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
+    # Row-major images (our arrays are (rows, cols)). Curves not antialiased (pyqtgraph's own
+    # default): antialiased strokes and fills made the review panel's camera switch ≈ 30 % more
+    # GUI-thread time (the stall profiler, tests/stall_profile.py) for lines 1-3 px wide that look
+    # the same at screen size (docs/app.md, before/after screenshots).
+    pg.setConfigOptions(imageAxisOrder="row-major", antialias=False)
     if _collector is None:
         _collect_on_the_gui_thread()
     return app

@@ -55,6 +55,8 @@ class PatchModel(QAbstractTableModel):
         self.pending: set[str] = set()
         self.cells: PatchCells | None = None
         self.order = np.empty(0, int)            # patch index of each view row
+        self._order: list[int] = []              # the same as a list (indexed per cell painted)
+        self._rows: dict[int, dict] = {}         # patch → {role: value per column}, made on first paint
         self.keys: list[str] = []
         self._use = np.empty(0, bool)
         self._flag: list[str] = []
@@ -83,7 +85,9 @@ class PatchModel(QAbstractTableModel):
                     f += " → " + ("ok" if self._use[r] else "excluded") + " (re-solving)"
                 flags.append(f)
             self._flag = flags
+        self._rows = {}
         self.order = self._ordered()
+        self._order = self.order.tolist()
         self.endResetModel()
 
     def patch_count(self) -> int:
@@ -146,6 +150,7 @@ class PatchModel(QAbstractTableModel):
         old = self.persistentIndexList()
         patches = [int(self.order[i.row()]) if 0 <= i.row() < len(self.order) else -1 for i in old]
         self.order = self._ordered()
+        self._order = self.order.tolist()
         pos = {int(p): r for r, p in enumerate(self.order)}
         self.changePersistentIndexList(old, [self.index(pos[p], i.column()) if p in pos else QModelIndex()
                                              for p, i in zip(patches, old)])
@@ -172,28 +177,37 @@ class PatchModel(QAbstractTableModel):
         return None
 
     def data(self, index, role=Qt.ItemDataRole.DisplayRole):
-        if not index.isValid() or self.cal is None:
+        # a paint asks ≈ 7 roles of each visible cell (2,700 calls to show the tab): each row's
+        # answers are made once, on its first paint, and looked up after (the branches per call
+        # were 45-110 ms of GUI thread per paint of the tab, the stall profiler found)
+        if not index.isValid():
             return None
-        r, col = int(self.order[index.row()]), COLUMNS[index.column()]
-        if role == Qt.ItemDataRole.DisplayRole:
-            if col == "Use":
-                return ""
-            return self._flag[r] if col == "Flag" else self.cells.text[col][r]
-        if role == Qt.ItemDataRole.CheckStateRole and col == "Use":
-            return Qt.CheckState.Checked if self._use[r] else Qt.CheckState.Unchecked
-        if role == Qt.ItemDataRole.ForegroundRole:
-            if not self._use[r]:
-                return _GREY
-            if r in self.outliers and col in ("Held-out ΔE₀₀", "Flag"):
-                return _RED
-            return None
-        if role == Qt.ItemDataRole.BackgroundRole and col == "Flag":
-            return self._brushes.get("outlier" if r in self.outliers else self.cal.patches.flag[r])
-        if role == Qt.ItemDataRole.TextAlignmentRole and col not in ("Use", "Chart", "Patch", "Flag"):
-            return _RIGHT
-        if role == Qt.ItemDataRole.ToolTipRole and col == "Use" and self.cal.patches.flag[r] not in TOGGLEABLE:
-            return f"{self.cal.patches.flag[r]}: left out by the measurement"
-        return None
+        r = self._order[index.row()]
+        row = self._rows.get(r)
+        if row is None:
+            row = self._rows[r] = self._row_roles(r)
+        cells = row.get(role)
+        return None if cells is None else cells[index.column()]
+
+    def _row_roles(self, r: int) -> dict:
+        """Every role's value of patch ``r``'s cells: {role: [value per column]}."""
+        use, outlier, flag = bool(self._use[r]), r in self.outliers, self.cal.patches.flag[r]
+        text = self.cells.text
+        D, F, B = Qt.ItemDataRole.DisplayRole, Qt.ItemDataRole.ForegroundRole, Qt.ItemDataRole.BackgroundRole
+        roles = {
+            D: ["" if c == "Use" else self._flag[r] if c == "Flag" else text[c][r] for c in COLUMNS],
+            Qt.ItemDataRole.CheckStateRole: [(Qt.CheckState.Checked if use else Qt.CheckState.Unchecked)
+                                             if c == "Use" else None for c in COLUMNS],
+            F: [(_GREY if not use else _RED if outlier and c in ("Held-out ΔE₀₀", "Flag") else None)
+                for c in COLUMNS],
+            B: [self._brushes.get("outlier" if outlier else flag) if c == "Flag" else None for c in COLUMNS],
+            Qt.ItemDataRole.TextAlignmentRole: [None if c in ("Use", "Chart", "Patch", "Flag") else _RIGHT
+                                                for c in COLUMNS],
+        }
+        if flag not in TOGGLEABLE:
+            roles[Qt.ItemDataRole.ToolTipRole] = [f"{flag}: left out by the measurement" if c == "Use" else None
+                                                  for c in COLUMNS]
+        return {int(k): v for k, v in roles.items()}
 
     def flags(self, index):
         base = super().flags(index)

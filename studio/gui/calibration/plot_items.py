@@ -24,6 +24,13 @@ def set_legend_text(legend, item, text: str) -> None:
         label.setText(text)
 
 
+#: keyword arguments of every review plot's data items. pyqtgraph's ``dynamicRangeLimit`` (on by
+#: default, for data far outside the view) re-computes an item's display data at every change of
+#: the view's y range — for the sample and QQ scatters it rebuilt every spot at each
+#: ``autoRange`` (seen by the stall profiler, tests/stall_profile.py). The review plots' values
+#: are bounded (responses, code values, residuals), so the limit has nothing to guard.
+ITEM = {"dynamicRangeLimit": None}
+
 #: axis sizes (px) the review plots keep whatever their tick labels: an axis that grows to fit
 #: wider labels re-lays its plot out and paints it a second time
 LEFT_AXIS_W, BOTTOM_AXIS_H = 58, 36

@@ -18,7 +18,7 @@ import pyqtgraph as pg
 
 from studio.app.review_plots import Z_EDGES, ResidualArrays, grade_histogram, residual_arrays
 from studio.calibration.result import CameraCalibration, Thresholds
-from studio.gui.calibration.plot_items import ranged_once, set_legend_text, set_title, steady_axes
+from studio.gui.calibration.plot_items import ITEM, ranged_once, set_legend_text, set_title, steady_axes
 from studio.gui.calibration.style import BACKGROUND, BADGE_COLOURS, CHANNEL_COLOURS, CHANNELS
 
 __all__ = ["ResidualPlot"]
@@ -48,7 +48,7 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
         self.grade_items = {}
         for name, colour in _GRADE_COLOURS.items():
             c = pg.mkColor(colour)
-            self.grade_items[name] = self.de_plot.plot([0, 1], [0], stepMode="center", fillLevel=0, name=name,
+            self.grade_items[name] = self.de_plot.plot([0, 1], [0], stepMode="center", fillLevel=0, name=name, **ITEM,
                                                        brush=pg.mkBrush(c.red(), c.green(), c.blue(), 70),
                                                        pen=pg.mkPen(colour, width=1.5))
         self.grade_lines = {}
@@ -60,16 +60,16 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
         yield
         self.hist_plot = self.addPlot(row=1, col=0)
         self.hist_plot.setLabel("bottom", "residual / σ")
-        self.z_items = [self.hist_plot.plot([0, 1], [0], stepMode="center", pen=pg.mkPen(CHANNEL_COLOURS[c], width=1.5))
+        self.z_items = [self.hist_plot.plot([0, 1], [0], stepMode="center", pen=pg.mkPen(CHANNEL_COLOURS[c], width=1.5), **ITEM)
                         for c in range(3)]
-        self.gauss = self.hist_plot.plot(pen=pg.mkPen("#dddddd", width=1.2, style=_DASH))
+        self.gauss = self.hist_plot.plot(pen=pg.mkPen("#dddddd", width=1.2, style=_DASH), **ITEM)
         yield
         self.qq_plot = self.addPlot(row=1, col=1)
         self.qq_plot.setLabel("bottom", "N(0,1) quantile")
         self.qq_plot.setLabel("left", "residual / σ")
         self.qq_items = [self.qq_plot.plot(pen=None, symbol="o", symbolSize=4, symbolBrush=CHANNEL_COLOURS[c],
-                                           symbolPen=None) for c in range(3)]
-        self.diagonal = self.qq_plot.plot(pen=pg.mkPen("#dddddd", width=1, style=_DASH))
+                                           symbolPen=None, **ITEM) for c in range(3)]
+        self.diagonal = self.qq_plot.plot(pen=pg.mkPen("#dddddd", width=1, style=_DASH), **ITEM)
         set_title(self.qq_plot, "QQ plot (straight = Gaussian)", "8pt")
         for plot in (self.de_plot, self.hist_plot, self.qq_plot):
             plot.showGrid(x=True, y=True, alpha=0.2)

@@ -19,7 +19,7 @@ from PySide6.QtGui import QColor
 from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QVBoxLayout, QWidget
 
 from studio.calibration.result import CameraCalibration
-from studio.gui.calibration.plot_items import ranged_once, set_title, steady_axes
+from studio.gui.calibration.plot_items import ITEM, ranged_once, set_title, steady_axes
 from studio.gui.calibration.style import BACKGROUND, CHANNEL_COLOURS, CHANNELS
 
 MODES = ("This camera", "Compare cameras")
@@ -175,10 +175,10 @@ class _Band:
     """One response curve and its ±1σ band (two invisible bounds and the fill between them)."""
 
     def __init__(self, plot):
-        self.upper = pg.PlotDataItem(pen=pg.mkPen(None))
-        self.lower = pg.PlotDataItem(pen=pg.mkPen(None))
+        self.upper = pg.PlotDataItem(pen=pg.mkPen(None), **ITEM)
+        self.lower = pg.PlotDataItem(pen=pg.mkPen(None), **ITEM)
         self.fill = pg.FillBetweenItem(self.upper, self.lower)
-        self.curve = pg.PlotDataItem()
+        self.curve = pg.PlotDataItem(**ITEM)
         for item in (self.upper, self.lower, self.fill, self.curve):
             plot.addItem(item)
         self._style = None

@@ -13,7 +13,7 @@ import pyqtgraph as pg
 
 from studio.app.review_plots import ToneArrays, tone_arrays
 from studio.calibration.result import CameraCalibration, Thresholds
-from studio.gui.calibration.plot_items import ranged_once, set_legend_text, set_title, steady_axes
+from studio.gui.calibration.plot_items import ITEM, ranged_once, set_legend_text, set_title, steady_axes
 from studio.gui.calibration.style import BACKGROUND, BADGE_COLOURS, CHANNEL_COLOURS
 
 _DASH = pg.QtCore.Qt.PenStyle.DashLine
@@ -37,10 +37,10 @@ class TonePlot(pg.GraphicsLayoutWidget):
         self.curve_plot.setLabel("bottom", "code value")
         self.curve_plot.setLabel("left", "linear value")
         self.legend = self.curve_plot.addLegend(offset=(10, 10), labelTextSize="8pt")
-        self.nominal = self.curve_plot.plot(name="BT.709 (nominal)", pen=pg.mkPen("#888888", width=1, style=_DASH))
-        self.fitted = [self.curve_plot.plot(name=f"fitted {'RGB'[c]}", pen=pg.mkPen(CHANNEL_COLOURS[c], width=2))
+        self.nominal = self.curve_plot.plot(name="BT.709 (nominal)", pen=pg.mkPen("#888888", width=1, style=_DASH), **ITEM)
+        self.fitted = [self.curve_plot.plot(name=f"fitted {'RGB'[c]}", pen=pg.mkPen(CHANNEL_COLOURS[c], width=2), **ITEM)
                        for c in range(3)]
-        kw = [{"pen": None, "symbol": "o", "symbolSize": 6, "symbolBrush": CHANNEL_COLOURS[c], "symbolPen": None}
+        kw = [{"pen": None, "symbol": "o", "symbolSize": 6, "symbolBrush": CHANNEL_COLOURS[c], "symbolPen": None, **ITEM}
               for c in range(3)]
         self.samples = [self.curve_plot.plot(**kw[c]) for c in range(3)]
         yield

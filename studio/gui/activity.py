@@ -9,7 +9,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QHBoxLayout, QLabel, QProgressBar, QPushButton, QScrollArea,
                                QVBoxLayout, QWidget)
 
-from studio.gui.bridge import JobBridge
+from studio.gui.bridge import JobBridge, show_progress
 
 
 class JobRow(QWidget):
@@ -44,8 +44,9 @@ class JobRow(QWidget):
         self.state.setText("cancelling…")
 
     def _on_progress(self, fraction: float, message: str) -> None:
-        self.bar.setValue(int(fraction * 1000))
-        self.message.setText(message)
+        show_progress(self.bar, int(fraction * 1000))
+        if self.message.text() != message:
+            self.message.setText(message)
 
     def _on_state(self, state: str) -> None:
         self.state.setText(state)

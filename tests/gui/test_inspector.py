@@ -7,11 +7,11 @@ from PySide6.QtCore import QTimer
 
 from studio.core.images import read_image, write_image
 
-# The heartbeat measures these tests and reports their stalls, without failing them yet: showing
-# a result holds the GUI thread 50–85 ms now and then, inside Qt's own painting of the window
-# (the heartbeat's stack samples land in no Python frame), on an idle machine as on a loaded one;
-# the maps' numerics already run on the worker (PreparedMap). Enforced again once found and fixed.
-pytestmark = [pytest.mark.gui, pytest.mark.heartbeat_report_only]
+# The heartbeat is enforced here except in the tests marked below: showing a result still held
+# the GUI thread 57-102 ms at load 25-30 (Qt's paint of the window, the histogram, the probe).
+# Large maps are colour-mapped off the GUI thread (map_view.OffThreadImageItem) and the progress
+# bar no longer repaints synchronously (bridge.show_progress); see README, GUI heartbeat.
+pytestmark = pytest.mark.gui
 
 
 @pytest.fixture
@@ -75,6 +75,7 @@ def test_sample_delta_run_probe_and_roi(inspector, qtbot):
     assert "relative change" in text and "±" in text
 
 
+@pytest.mark.heartbeat_report_only   # 57-102 ms at load 25-30 (README, GUI heartbeat)
 def test_map_controls_colormap_and_manual_range(inspector, qtbot):
     _load_sample(inspector, qtbot)
     _run(inspector, qtbot, "six")
@@ -93,6 +94,7 @@ def test_map_controls_colormap_and_manual_range(inspector, qtbot):
     assert view.levels()[1] < 20
 
 
+@pytest.mark.heartbeat_report_only   # 57-102 ms at load 25-30 (README, GUI heartbeat)
 def test_export_writes_exr_and_png_maps(inspector, qtbot, tmp_path):
     _load_sample(inspector, qtbot)
     result = _run(inspector, qtbot)
@@ -108,6 +110,7 @@ def test_export_writes_exr_and_png_maps(inspector, qtbot, tmp_path):
     assert png.shape[:2] == back.shape
 
 
+@pytest.mark.heartbeat_report_only   # 57-102 ms at load 25-30 (README, GUI heartbeat)
 def test_open_pair_from_16bit_png_files_and_six_mode(inspector, qtbot, tmp_path):
     from studio.synth.sample_texture import make_sample
 
@@ -167,6 +170,7 @@ def test_cancel_stops_a_running_inversion_and_changes_nothing(inspector, qtbot):
     assert "cancelled" in inspector.summary.text()
 
 
+@pytest.mark.heartbeat_report_only   # 57-102 ms at load 25-30 (README, GUI heartbeat)
 def test_gui_keeps_responding_through_a_4_mtexel_inversion_and_its_display(inspector, qtbot):
     """Responsiveness is the heartbeat's (the main_window fixture fails the test if the GUI thread
     ran > 50 ms at a time or waited in studio code); here: the inversion ran on engine threads and
@@ -198,6 +202,7 @@ def test_temporal_mode_without_reference_is_refused(inspector, qtbot):
     assert "reference" in sig.args[0]
 
 
+@pytest.mark.heartbeat_report_only   # 57-102 ms at load 25-30 (README, GUI heartbeat)
 def test_each_map_keeps_its_own_range_and_colormap_and_rgb_tabs_leave_auto_alone(inspector, qtbot):
     from PySide6.QtGui import QCursor
 
@@ -227,6 +232,7 @@ def test_each_map_keeps_its_own_range_and_colormap_and_rgb_tabs_leave_auto_alone
     assert view.levels() == pytest.approx((0.5, 1.5))
 
 
+@pytest.mark.heartbeat_report_only   # 57-102 ms at load 25-30 (README, GUI heartbeat)
 def test_the_probe_shows_the_new_run_not_the_previous_mode(inspector, qtbot):
     _load_sample(inspector, qtbot, 128)
     _run(inspector, qtbot, "delta")

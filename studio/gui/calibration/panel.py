@@ -32,6 +32,7 @@ from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QProgressBar, Q
 from studio.app import review_steps as steps
 from studio.app.review import ReviewModel
 from studio.calibration.result import CameraCalibration, Thresholds
+from studio.gui.bridge import show_progress
 from studio.gui.calibration.camera_list import CameraList
 from studio.gui.calibration.chart_view import ChartView
 from studio.gui.calibration.corners import CornerPicker
@@ -597,10 +598,7 @@ class CalibrationPanel(QWidget):
     def _show_progress(self, fraction: float, text: str) -> None:
         self._progress_timer.stop()
         self._pending_progress = None
-        if self.progress.value() != int(fraction * 1000):
-            self.progress.setValue(int(fraction * 1000))
-        if self.progress.format() != text:
-            self.progress.setFormat(text)
+        show_progress(self.progress, int(fraction * 1000), text)
 
     def _progress_later(self, fraction: float, text: str) -> None:
         """Show a job's progress at most every PROGRESS_MS: a QProgressBar repaints itself at

@@ -45,12 +45,14 @@ class ResidualPlot(pg.GraphicsLayoutWidget):
         self.de_plot.setLabel("bottom", "ΔE₀₀")
         self.de_plot.setLabel("left", "patches")
         self.legend = self.de_plot.addLegend(offset=(-10, 5), labelTextSize="8pt")
+        yield   # a plot with its axes, then its named items (legend rows), then its lines: a step each
         self.grade_items = {}
         for name, colour in _GRADE_COLOURS.items():
             c = pg.mkColor(colour)
             self.grade_items[name] = self.de_plot.plot([0, 1], [0], stepMode="center", fillLevel=0, name=name, **ITEM,
                                                        brush=pg.mkBrush(c.red(), c.green(), c.blue(), 70),
                                                        pen=pg.mkPen(colour, width=1.5))
+        yield
         self.grade_lines = {}
         for label, colour in (("pass", BADGE_COLOURS["pass"]), ("outlier", BADGE_COLOURS["fail"])):
             line = pg.InfiniteLine(0, angle=90, label=label, labelOpts={"position": 0.9, "color": colour},

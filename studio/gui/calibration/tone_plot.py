@@ -37,11 +37,13 @@ class TonePlot(pg.GraphicsLayoutWidget):
         self.curve_plot.setLabel("bottom", "code value")
         self.curve_plot.setLabel("left", "linear value")
         self.legend = self.curve_plot.addLegend(offset=(10, 10), labelTextSize="8pt")
+        yield   # a plot with its axes, then its legend's rows (each re-lays the legend out): a step each
         self.nominal = self.curve_plot.plot(name="BT.709 (nominal)", pen=pg.mkPen("#888888", width=1, style=_DASH), **ITEM)
         self.fitted = [self.curve_plot.plot(name=f"fitted {'RGB'[c]}", pen=pg.mkPen(CHANNEL_COLOURS[c], width=2), **ITEM)
                        for c in range(3)]
         kw = [{"pen": None, "symbol": "o", "symbolSize": 6, "symbolBrush": CHANNEL_COLOURS[c], "symbolPen": None, **ITEM}
               for c in range(3)]
+        yield
         self.samples = [self.curve_plot.plot(**kw[c]) for c in range(3)]
         yield
         self.residual_plot = self.addPlot(row=1, col=0)

@@ -99,6 +99,83 @@ def prepare_map(name: str, data: np.ndarray) -> PreparedMap:
     return PreparedMap(shown, coarse, auto_levels_of(shown, symmetric))
 
 
+#: maps with at least this many texels on screen are colour-mapped on a worker thread
+OFF_THREAD_TEXELS = 512 * 512
+
+
+def _colour_mapped(image: np.ndarray, levels, lut):
+    """A float map (H, W) through ``levels`` and ``lut`` (or an RGB texture (H, W, 3) through
+    ``levels``) to a QImage, NaN texels transparent —
+    pyqtgraph's own conversion (``functions_qimage.try_make_qimage``), numpy and QImage only, so
+    any thread may run it (a QImage may be made off the GUI thread; a QPixmap may not)."""
+    from pyqtgraph import functions_qimage
+
+    nans = np.isnan(image) if image.dtype.kind == "f" else None
+    if nans is not None and nans.ndim == 3:
+        nans = nans.any(axis=2)
+    where = nans.nonzero() if nans is not None and nans.any() else None
+    return functions_qimage.try_make_qimage(image, levels=levels, lut=lut, transparentLocations=where)
+
+
+class OffThreadImageItem(pg.ImageItem):
+    """An ImageItem that colour-maps a large map on a worker thread.
+
+    pyqtgraph makes the QImage of a float image (levels, lookup table, NaNs transparent) in
+    ``render``, called from ``paint`` on the GUI thread: 20-80 ms for the 1024² view of a 2048²
+    map (the stall profiler, tests/stall_profile.py). Here a map of ``OFF_THREAD_TEXELS`` or
+    more (or an RGB texture of as many) is converted by one worker thread; the picture it had stays on screen meanwhile and the
+    new one is shown a paint later (levels dragged quickly: only the latest is made). The lookup
+    table is taken on the GUI thread (it is the histogram's gradient). Smaller maps, RGB
+    textures and auto-downsampled views go through pyqtgraph as before."""
+
+    rendered = Signal(object, object)   # (key, future), from the worker: queued to the GUI thread
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="map-colours")
+        self._want = None   # key of the picture asked for
+        self._have = None   # (key, QImage, the array it was made from: its id stays unique)
+        self.rendered.connect(self._on_rendered)
+
+    def render(self):
+        image = self.image
+        if image is None or image.ndim not in (2, 3) or image.shape[0] * image.shape[1] < OFF_THREAD_TEXELS \
+                or self.autoDownsample or self.axisOrder != "row-major":
+            return super().render()
+        lut = None if image.ndim == 3 else self.lut(image, 256) if callable(self.lut) else self.lut
+        levels = None if self.levels is None else np.asarray(self.levels, float)
+        key = (id(image), None if levels is None else tuple(levels.ravel()), id(lut))
+        if self._have is not None and self._have[0] == key:
+            self.qimage, self._renderRequired, self._unrenderable = self._have[1], False, False
+            return
+        if self._want != key:
+            self._want = key
+            future = self._pool.submit(_colour_mapped, image, levels, lut)
+            future.add_done_callback(lambda f, key=key, image=image: self.rendered.emit((key, image), f))
+        # meanwhile the picture shown before, if it is of this map's size
+        old = self._have
+        self._unrenderable = old is None or old[2].shape != image.shape
+        if not self._unrenderable:
+            self.qimage = old[1]
+
+    def _on_rendered(self, key_image, future) -> None:
+        key, image = key_image
+        if key != self._want:
+            return   # a newer picture was asked for
+        qimage = future.result() if future.exception() is None else None
+        if qimage is None:   # a combination pyqtgraph's fast path does not take: its own way
+            self._want = None
+            self._renderRequired = True
+            super().render()
+            self.update()
+            return
+        self._have = (key, qimage, image)
+        self._renderRequired = True
+        self.update()
+
+
 class MapView(QWidget):
     """Shows one map; the caller gives data with :meth:`show_map`."""
 
@@ -114,7 +191,7 @@ class MapView(QWidget):
         self.view = self.graphics.addViewBox(lockAspect=True, invertY=True)
         self.view.setMenuEnabled(False)
         # autoDownsample: a 4-Mtexel map is reduced to screen resolution before colour mapping
-        self.image = pg.ImageItem(axisOrder="row-major", autoDownsample=True)
+        self.image = OffThreadImageItem(axisOrder="row-major", autoDownsample=True)
         self.view.addItem(self.image)
         self.view.sigRangeChanged.connect(self._choose_lod)
         self.hist = pg.HistogramLUTItem(image=self.image, orientation="vertical")

@@ -22,6 +22,7 @@ from studio.app.inspector import MODES, format_roi_estimate, invert_mode, roi_es
 from studio.core.chromophores import DEFAULT_NOISE
 from studio.core.primaries import SixPrimaryModel
 from studio.engine import chromophore_steps as steps
+from studio.gui.bridge import show_progress
 from studio.gui.inspector.map_view import MAP_STYLE, MapView, display_rgb8, prepare_map
 from studio.gui.inspector.probe import ProbeWidget
 from studio.gui.inspector.roi_stats import RoiTable, roi_statistics
@@ -513,10 +514,8 @@ class InspectorPanel(QWidget):
         for b in (self.run_button, self.open_button, self.sample_button, self.export_button):
             b.setEnabled(False)
         self.cancel_button.setEnabled(True)
-        self.progress.setFormat(f"{name}: %p%")
-        self.progress.setValue(0)
-        bridge.progressed.connect(lambda f, m: (self.progress.setValue(int(f * 1000)),
-                                                self.progress.setFormat(f"{m or name}  %p%")))
+        show_progress(self.progress, 0, f"{name}: %p%")
+        bridge.progressed.connect(lambda f, m: show_progress(self.progress, int(f * 1000), f"{m or name}  %p%"))
         bridge.finished.connect(lambda value: self._job_done(bridge, on_done, value))
         bridge.failed.connect(lambda msg, tb: self._job_failed(bridge, name, msg, tb))
         bridge.cancelled.connect(lambda: self._job_cancelled(bridge, name))
@@ -532,8 +531,7 @@ class InspectorPanel(QWidget):
 
     def _job_done(self, bridge, on_done, value) -> None:
         self._release(bridge)
-        self.progress.setValue(1000)
-        self.progress.setFormat(f"done in {bridge.job.elapsed:.2f} s")
+        show_progress(self.progress, 1000, f"done in {bridge.job.elapsed:.2f} s")
         on_done(value)
 
     def _job_failed(self, bridge, name, msg, tb) -> None:

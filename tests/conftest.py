@@ -156,7 +156,7 @@ def pytest_terminal_summary(terminalreporter):
                   f"between ticks {worst[0].max_cpu_s * 1000:.1f} ms ({worst[0].test}); "
                   f"median over tests {sorted(r.max_cpu_s for r in REPORTS)[len(REPORTS) // 2] * 1000:.1f} ms; "
                   f"worst wall gap {max(r.max_wall_s for r in REPORTS) * 1000:.0f} ms (includes a loaded machine)")
-    for r in worst[:8]:
+    for r in worst[:40]:   # every GUI test of a run (worst first): the figures the README quotes
         tr.write_line(f"  {r.max_cpu_s * 1000:6.1f} ms  {r.test}{'  (measured, not yet enforced)' if getattr(r, 'report_only', False) else ''}")
     enforced = [r for r in REPORTS if not getattr(r, "report_only", False)]
     if enforced:

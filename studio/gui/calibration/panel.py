@@ -321,7 +321,9 @@ class CalibrationPanel(QWidget):
         self._stages = [(self.stats_view, lambda: self.stats_view.set_calibration(cal)),
                         (self.patch_table, lambda: self.patch_table.set_calibration(
                             cal, outliers, pending, plots.patches if plots else None)),
-                        (self.response_plot, lambda: self.response_plot.set_data(cals, camera, self.filters())),
+                        (self.response_plot, lambda: self.response_plot.set_data(cals, camera, self.filters(),
+                                                                                 legend_later=False)),
+                        (self.response_plot, self.response_plot.flush_legend),
                         *((self.tone_plot, f) for f in self.tone_plot.stages(cal, thresholds, plots.tone if plots else None)),
                         *((self.residual_plot, f) for f in self.residual_plot.stages(
                             cal, thresholds, plots.residuals if plots else None))]

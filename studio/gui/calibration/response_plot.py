@@ -83,11 +83,18 @@ class ResponsePlot(QWidget):
                 self._bands[-1].hide()
 
     def set_data(self, cals: dict[str, CameraCalibration], current: str | None,
-                 filters: dict[str, str | None] | None = None) -> None:
-        """All calibrations (for comparison), the selected camera and each camera's filter."""
+                 filters: dict[str, str | None] | None = None, legend_later: bool = True) -> None:
+        """All calibrations (for comparison), the selected camera and each camera's filter.
+        ``legend_later=False``: the caller rebuilds the legend (:meth:`flush_legend`) in a step
+        of its own — the review panel's queue of steps; left to this plot's own timer, it fired
+        in the same event-loop turn as the panel's next step and the two made one burst."""
         self.cals, self.current = cals, current
         self.filters = filters or {}
-        self.redraw()
+        self._legend_later = legend_later
+        try:
+            self.redraw()
+        finally:
+            self._legend_later = True
 
     def compare(self, channel: int, group: str = "all cameras", normalise: bool = True) -> None:
         """Switch to the comparison of one channel across cameras (drawn once, not once per
@@ -149,7 +156,8 @@ class ResponsePlot(QWidget):
         labels = [label for label, *_rest in shown]
         if labels != self._legend_labels:   # the legend is rebuilt only when what it names changes,
             self._legend_labels = labels    # in a step of its own (rows of text: 20-40 ms)
-            QTimer.singleShot(LEGEND_DELAY_MS, self, lambda curves=dict(self.curves): self._legend(curves))
+            if getattr(self, "_legend_later", True):
+                QTimer.singleShot(LEGEND_DELAY_MS, self, lambda curves=dict(self.curves): self._legend(curves))
 
     def flush_legend(self) -> None:
         """Rebuild the legend now if a redraw left it to a later step (the report, before its

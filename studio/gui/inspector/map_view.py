@@ -135,6 +135,7 @@ class OffThreadImageItem(pg.ImageItem):
         from concurrent.futures import ThreadPoolExecutor
 
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="map-colours")
+        self._pool.submit(int)   # its thread started now: the first submit waits for the OS to start it
         self._want = None   # key of the picture asked for
         self._have = None   # (key, QImage, the array it was made from: its id stays unique)
         self.rendered.connect(self._on_rendered)
@@ -340,8 +341,11 @@ class MapView(QWidget):
         return tuple(self.hist.getLevels())
 
     def _gradient(self, name: str) -> None:
+        if getattr(self, "_gradient_shown", None) == name and self.hist.gradient.saveState() == self._gradient_state:
+            return   # a map switch between maps of one colormap: its 16 gradient ticks are not made again
         self.hist.gradient.setColorMap(colormap(name))
         self.hist.gradient.showTicks(False)   # the map's stops are not for editing here
+        self._gradient_shown, self._gradient_state = name, self.hist.gradient.saveState()
 
     def _remember(self, *_args) -> None:
         """Keep the shown map's colormap, auto flag and levels (its own, for when it is shown again)."""

@@ -123,10 +123,11 @@ class OffThreadImageItem(pg.ImageItem):
     pyqtgraph makes the QImage of a float image (levels, lookup table, NaNs transparent) in
     ``render``, called from ``paint`` on the GUI thread: 20-80 ms for the 1024² view of a 2048²
     map (the stall profiler, tests/stall_profile.py). Here a map of ``OFF_THREAD_TEXELS`` or
-    more (or an RGB texture of as many) is converted by one worker thread; the picture it had stays on screen meanwhile and the
-    new one is shown a paint later (levels dragged quickly: only the latest is made). The lookup
-    table is taken on the GUI thread (it is the histogram's gradient). Smaller maps, RGB
-    textures and auto-downsampled views go through pyqtgraph as before."""
+    more (or an RGB texture of as many) is converted by one worker thread; the picture it had
+    stays on screen meanwhile and the new one is shown a paint later (levels dragged quickly: one
+    picture at a time is made, then the latest asked for). The lookup table is taken on the GUI
+    thread (it is the histogram's gradient). Smaller maps and auto-downsampled views (a large map
+    zoomed in) go through pyqtgraph as before."""
 
     rendered = Signal(object, object)   # (key, future), from the worker: queued to the GUI thread
 
@@ -138,6 +139,8 @@ class OffThreadImageItem(pg.ImageItem):
         self._pool.submit(int)   # its thread started now: the first submit waits for the OS to start it
         self._want = None   # key of the picture asked for
         self._have = None   # (key, QImage, the array it was made from: its id stays unique)
+        self._next = None   # (key, image, levels, lut) to make when the worker is free
+        self._running = False
         self.rendered.connect(self._on_rendered)
 
     def render(self):
@@ -153,16 +156,26 @@ class OffThreadImageItem(pg.ImageItem):
             return
         if self._want != key:
             self._want = key
-            future = self._pool.submit(_colour_mapped, image, levels, lut)
-            future.add_done_callback(lambda f, key=key, image=image: self.rendered.emit((key, image), f))
+            self._next = (key, image, levels, lut)
+            if not self._running:   # else it starts when the running one ends (levels dragged:
+                self._start_next()  # no queue of stale pictures)
         # meanwhile the picture shown before, if it is of this map's size
         old = self._have
         self._unrenderable = old is None or old[2].shape != image.shape
         if not self._unrenderable:
             self.qimage = old[1]
 
+    def _start_next(self) -> None:
+        key, image, levels, lut = self._next
+        self._next, self._running = None, True
+        future = self._pool.submit(_colour_mapped, image, levels, lut)
+        future.add_done_callback(lambda f, key=key, image=image: self.rendered.emit((key, image), f))
+
     def _on_rendered(self, key_image, future) -> None:
         key, image = key_image
+        self._running = False
+        if self._next is not None:
+            self._start_next()
         if key != self._want:
             return   # a newer picture was asked for
         qimage = future.result() if future.exception() is None else None

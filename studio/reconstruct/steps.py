@@ -4,7 +4,11 @@
 (:mod:`studio.engine.jobs`): it reports progress per pair and per flash, stops at the next pair
 when cancel is asked (the flashes already written stay; none is half-written: PLYs are written
 atomically), and returns a JSON-safe summary — per flash: points per pair, triangles, per-pair
-agreement, seconds and problems — which it also writes as ``summary.json``.
+agreement, seconds and problems — of the flashes it ran. ``summary.json`` holds every flash ever
+reconstructed of the take: after each flash the file is re-read and that flash's entry merged in
+(replacing an earlier run's entry of the same flash), under a lock and written atomically, so a
+``--flashes 10:20`` run after a ``--flashes 0:10`` run keeps both, and a cancelled run keeps the
+entries of the flashes it finished (:func:`merge_summary`).
 
 Files: ``<out_dir>/<take>/flash-NNNN.ply`` (the mesh) and ``flash-NNNN-cloud.ply`` (the pairs'
 dual-colour clouds it was made of), :mod:`studio.reconstruct.ply`.
@@ -18,7 +22,10 @@ points, agreement) and the take's summary last: a cancelled run keeps the flashe
 
 from __future__ import annotations
 
+import json
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from studio.reconstruct.artifacts import CLOUD_KIND, FOLDER, MESH_KIND, SUMMARY_KIND, cloud_path, flash_path
@@ -27,8 +34,50 @@ from studio.reconstruct.ply import write_cloud_ply, write_flash_ply
 from studio.reconstruct.sources import FlashSource
 from studio.session.atomic import write_json_atomic
 
-__all__ = ["reconstruct_take", "reconstruct_session", "flash_path", "cloud_path", "parse_flash_range",
-           "FOLDER", "MESH_KIND", "CLOUD_KIND", "SUMMARY_KIND"]
+__all__ = ["reconstruct_take", "reconstruct_session", "merge_summary", "flash_path", "cloud_path",
+           "parse_flash_range", "FOLDER", "MESH_KIND", "CLOUD_KIND", "SUMMARY_KIND"]
+
+_LOCAL = threading.Lock()
+
+
+@contextmanager
+def _process_lock():
+    """Outside a session: the threads of this process only (a session uses its writer's lock)."""
+    with _LOCAL:
+        yield
+
+
+def merge_summary(path: str | Path, run: dict, lock=_process_lock) -> dict:
+    """Merge ``run`` (a take's summary: ``take``, ``flashes`` entries with a ``flash`` index, and the
+    run's own fields) into the take's ``summary.json`` at ``path`` and write it atomically.
+
+    Under ``lock()`` (a context manager; in a session its writer's lock,
+    :func:`studio.session.writer.session_lock`): the file is re-read, entries of flashes not in
+    ``run`` kept, those in it replaced, all sorted by flash; the other fields are ``run``'s (the
+    latest run's voxel, thresholds, problems, seconds). A file that is not a summary of this take
+    (damaged, another take) is kept beside it as ``summary.json.unreadable`` and named in the
+    ``problems`` (``run``'s too). Returns what was written."""
+    path = Path(path)
+    with lock():
+        kept: dict[int, dict] = {}
+        problems: list[str] = []
+        if path.exists():
+            try:
+                old = json.loads(path.read_text(encoding="utf-8"))
+                if not isinstance(old, dict) or old.get("take") != run["take"]:
+                    raise ValueError(f"not a summary of take {run['take']!r}")
+                kept = {int(e["flash"]): e for e in old.get("flashes", [])}
+            except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+                aside = path.with_name(path.name + ".unreadable")
+                path.replace(aside)
+                problems.append(f"{path}: unreadable ({exc}); kept as {aside.name}, the summary starts again")
+        for e in run["flashes"]:
+            kept[int(e["flash"])] = e
+        run.setdefault("problems", []).extend(problems)   # said again by the run's later merges
+        merged = dict(run) | {"flashes": [kept[f] for f in sorted(kept)]}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(path, merged)
+        return merged
 
 
 
@@ -61,11 +110,13 @@ def parse_flash_range(text: str | None, available: list[int]) -> list[int]:
 
 
 def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, flashes: list[int] | None = None,
-                     params: ReconstructParams | None = None, on_flash=None) -> dict:
+                     params: ReconstructParams | None = None, on_flash=None, lock=_process_lock) -> dict:
     """Reconstruct ``flashes`` (default: all) of ``take`` into ``out_dir`` (see the module docstring).
 
     ``on_flash(entry)`` (optional) is called on the worker thread after each flash's files are
-    written, with its summary entry (``path`` and ``cloud`` the files, or None)."""
+    written, with its summary entry (``path`` and ``cloud`` the files, or None); ``lock`` guards the
+    merge into ``summary.json`` (:func:`merge_summary`). Returns this run's summary; its
+    ``summary_flashes`` counts the flashes the merged file holds."""
     t0 = time.perf_counter()
     available = source.flashes(take)
     chosen = list(available) if flashes is None else [f for f in flashes if f in available]
@@ -74,7 +125,8 @@ def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, f
     rc = Reconstructor(source, params)
     n_pairs = len(rc.pairs)
     written: list[dict] = []
-    summary = {"take": take, "flashes": written, "voxel_mm": rc.voxel, "problems": list(rc.camera_problems)}
+    summary = {"take": take, "flashes": written, "voxel_mm": rc.voxel, "problems": list(rc.camera_problems),
+               "agreement_thresholds": [t.to_dict() for t in rc.tolerances.values()]}
     for i, f in enumerate(chosen):
         done_pairs = [0]
 
@@ -98,10 +150,11 @@ def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, f
         entry = res.summary() | {"path": str(path) if res.mesh.n_faces else None,
                                  "cloud": str(cloud_path(out_dir, take, f)) if len(cloud) else None}
         written.append(entry)
+        summary["seconds"] = time.perf_counter() - t0
+        n_merged = len(merge_summary(Path(out_dir) / take / "summary.json", summary, lock)["flashes"])
         if on_flash is not None:
             on_flash(entry)
-    summary["seconds"] = time.perf_counter() - t0
-    write_json_atomic(Path(out_dir) / take / "summary.json", summary)
+    summary["summary_flashes"] = n_merged
     if ctx is not None:
         ctx.progress(1.0, f"{take}: {len(written)} flashes reconstructed")
     return summary
@@ -134,15 +187,19 @@ def reconstruct_session(ctx, session, take: str, flashes: list[int] | None = Non
             s.add_artifact(Artifact(f"cloud-{take}-{f:04d}", CLOUD_KIND, rel(entry["cloud"]), step="reconstruct",
                                     params=common | {"points": entry["points"]}))
 
+    from studio.session.writer import session_lock
+
     try:
-        summary = reconstruct_take(ctx, source, take, out_dir, flashes, params, on_flash=record)
+        summary = reconstruct_take(ctx, source, take, out_dir, flashes, params, on_flash=record,
+                                   lock=lambda: session_lock(s.root))
     finally:
         source.close()
     summary["session"] = str(s.root)
     summary["warnings"] = list(source.warnings)
-    s.add_artifact(Artifact(f"reconstruction-{take}", SUMMARY_KIND, rel(str(Path(out_dir) / take / "summary.json")),
-                            step="reconstruct",
-                            params={"take": take, "flashes": len(summary["flashes"]),
-                                    "triangles": sum(e["triangles"] for e in summary["flashes"]),
-                                    "problems": sum(len(e["problems"]) for e in summary["flashes"])}))
+    path = Path(out_dir) / take / "summary.json"
+    every = json.loads(path.read_text(encoding="utf-8"))["flashes"]   # this run's merged with earlier runs'
+    s.add_artifact(Artifact(f"reconstruction-{take}", SUMMARY_KIND, rel(str(path)), step="reconstruct",
+                            params={"take": take, "flashes": len(every),
+                                    "triangles": sum(e["triangles"] for e in every),
+                                    "problems": sum(len(e["problems"]) for e in every)}))
     return summary

@@ -13,7 +13,7 @@ at integer coordinates, distortion coefficients in OpenCV's order (k1, k2, p1, p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -27,7 +27,10 @@ class Camera:
 
     ``K`` (3, 3) px; ``dist`` (n,) OpenCV order; ``R`` (3, 3) and ``t`` (3,) mm rig → camera;
     ``size`` (width, height) px; ``pair`` the stereo pair it belongs to, ``side`` "left" (the
-    clear camera) or "right"; ``filtered`` whether a colour filter sits in front of it.
+    clear camera) or "right"; ``filtered`` whether a colour filter sits in front of it; ``sigma``
+    the calibration's 1σ uncertainties by name (``rx ry rz`` rad, ``tx ty tz`` mm, ``fx fy cx cy``
+    px; empty for exact cameras) — what the cross-check's threshold allows for
+    (:mod:`studio.reconstruct.tolerance`).
     """
 
     id: str
@@ -39,6 +42,7 @@ class Camera:
     pair: int
     side: str
     filtered: bool = False
+    sigma: dict = field(default_factory=dict)
 
     @property
     def centre(self) -> np.ndarray:

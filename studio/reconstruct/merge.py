@@ -27,10 +27,10 @@ from studio.reconstruct.fusion import RangeImage
 
 __all__ = ["PairAgreement", "Agreement", "cross_check", "AGREEMENT_THRESHOLD_MM"]
 
-#: A pair whose median |difference| to every overlapping pair exceeds this disagrees (mm). At
-#: the demo rig a pair's per-point noise is ≈ 0.5–1 mm: the median of a healthy overlap stays well
-#: below 1.5 mm; a 0.2° error in one camera's extrinsics moves its surface by ≈ 3 mm.
-AGREEMENT_THRESHOLD_MM = 2.0
+#: The fixed threshold (mm) used when no per-pair thresholds are given. The pipeline derives them
+#: from the pixel footprint and the calibration's σ instead (:mod:`studio.reconstruct.tolerance`);
+#: this is what that gives at the demo preset with exact cameras (0.75 px · 3.34 mm/px ≈ 2.5 mm).
+AGREEMENT_THRESHOLD_MM = 2.5
 
 
 @dataclass
@@ -53,10 +53,12 @@ class Agreement:
     per_pair: dict[int, float] = field(default_factory=dict)       # median |Δ| over all overlaps, mm
     disagreeing: list[int] = field(default_factory=list)
     dropped: dict[int, int] = field(default_factory=dict)          # outlier pixels dropped per pair
+    threshold: dict[int, float] = field(default_factory=dict)      # median threshold over its overlaps, mm
 
     def to_dict(self) -> dict:
         return {"pairs": [vars(p) for p in self.pairs], "per_pair": {str(k): v for k, v in self.per_pair.items()},
-                "disagreeing": list(self.disagreeing), "dropped": {str(k): v for k, v in self.dropped.items()}}
+                "disagreeing": list(self.disagreeing), "dropped": {str(k): v for k, v in self.dropped.items()},
+                "threshold": {str(k): v for k, v in self.threshold.items()}}
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
@@ -98,15 +100,20 @@ def _sample_depth(r: RangeImage, pts: np.ndarray):
 
 
 def cross_check(ranges: dict[int, RangeImage], *, outlier_mm: float = 3.0, occlusion_mm: float = 10.0,
-                behind_weight: float = 0.25, threshold_mm: float = AGREEMENT_THRESHOLD_MM,
+                behind_weight: float = 0.25, threshold_mm: float | dict = AGREEMENT_THRESHOLD_MM,
                 agreement_window_mm: float = 100.0, min_overlap: int = 500, stride: int = 2) -> Agreement:
     """Measure every pair against every other and drop gross outliers (in place: their weight → 0).
 
     ``stride`` subsamples the pixels used for the agreement figures (every point is checked for
     outliers). A pair is *disagreeing* when it overlaps at least one other pair by ``min_overlap``
     points and, against every pair it overlaps, its median signed Δ or its median |Δ| exceeds
-    ``threshold_mm``; its points neither go into the mesh nor judge the other pairs' points.
+    the threshold of that overlap — ``threshold_mm`` in mm, one for all, or a dict (i, j) → mm
+    (:func:`studio.reconstruct.tolerance.agreement_thresholds`); its points neither go into the
+    mesh nor judge the other pairs' points.
     """
+    def limit(i: int, j: int) -> float:
+        return float(threshold_mm[(i, j)]) if isinstance(threshold_mm, dict) else float(threshold_mm)
+
     out = Agreement()
     pts_of = {}
     for k, r in ranges.items():
@@ -141,7 +148,8 @@ def cross_check(ranges: dict[int, RangeImage], *, outlier_mm: float = 3.0, occlu
     for k, lst in mads.items():
         if lst:
             out.per_pair[k] = float(np.median([m for _, m, _ in lst]))
-            if all(abs(med) > threshold_mm or m > threshold_mm for _, m, med in lst):
+            out.threshold[k] = float(np.median([limit(k, j) for j, _, _ in lst]))
+            if all(abs(med) > limit(k, j) or m > limit(k, j) for j, m, med in lst):
                 out.disagreeing.append(int(k))
     # outliers, judged only against the pairs that agree with the others
     for i, (ys, xs, _, wi) in pts_of.items():

@@ -26,12 +26,13 @@ import numpy as np
 from studio.reconstruct.cameras import StereoPair, pairs_of
 from studio.reconstruct.cloud import DualColourCloud
 from studio.reconstruct.fusion import RangeImage, extract_surface, fuse
-from studio.reconstruct.merge import AGREEMENT_THRESHOLD_MM, Agreement, cross_check
+from studio.reconstruct.merge import Agreement, cross_check
 from studio.reconstruct.mesh import FlashMesh, attach_attributes, mesh_quality
 from studio.reconstruct.rectify import Rectification, rectify_pair, working_centre
 from studio.reconstruct.sources import FlashSource, SourceError
 from studio.reconstruct.stereo import Disparity, StereoParams, match_pair
 from studio.reconstruct.subject import luminance, subject_mask
+from studio.reconstruct.tolerance import CALIBRATION_SIGMAS, MATCH_ALLOWANCE_PX, agreement_thresholds
 from studio.reconstruct.triangulate import disparity_to_cloud
 
 __all__ = ["ReconstructParams", "PairResult", "FlashResult", "Reconstructor"]
@@ -47,7 +48,9 @@ class ReconstructParams:
     voxel_mm: float | None = None        # fusion voxel; None: 1.6 × the pixel footprint at the centre
     truncation_mm: float = 3.0
     outlier_mm: float = 3.0
-    agreement_threshold_mm: float = AGREEMENT_THRESHOLD_MM
+    agreement_threshold_mm: float | None = None   # None: per overlap, from the footprint and the σ (tolerance.py)
+    agreement_match_px: float = MATCH_ALLOWANCE_PX
+    agreement_sigmas: float = CALIBRATION_SIGMAS
     black_level: float = 0.01            # a view whose 99th percentile is below this is black
     saturated_fraction: float = 0.25     # …whose subject is above 0.98 on this share is blown out
     leaving_fraction: float = 0.7        # a view's subject below this share of its largest: leaving
@@ -89,6 +92,7 @@ class FlashResult:
                 "triangles": self.mesh.n_faces, "vertices": self.mesh.n_vertices,
                 "agreement_mm": {str(k): (round(v, 3) if np.isfinite(v) else None)
                                  for k, v in self.agreement.per_pair.items()},
+                "agreement_threshold_mm": {str(k): round(v, 3) for k, v in self.agreement.threshold.items()},
                 "seconds": {k: round(v, 3) for k, v in self.seconds.items()},
                 "quality": self.quality, "problems": list(self.problems)}
 
@@ -118,6 +122,12 @@ class Reconstructor:
         self._prior: dict[int, tuple[str, int, Disparity]] = {}
         self._areas: dict[tuple[str, str], int] = {}
         self.voxel = self.params.voxel_mm or self._auto_voxel()
+        p = self.params
+        self.tolerances = agreement_thresholds(self.pairs, self.rects, self.centre, match_px=p.agreement_match_px,
+                                               n_sigma=p.agreement_sigmas)
+        self.thresholds = ({ij: float(p.agreement_threshold_mm) for ij in self.tolerances}
+                           if p.agreement_threshold_mm is not None else
+                           {ij: t.threshold for ij, t in self.tolerances.items()})
 
     def _auto_voxel(self) -> float:
         fp = []
@@ -226,19 +236,20 @@ class Reconstructor:
             if rng is not None:
                 ranges[k] = rng
         t_pairs = time.perf_counter()
-        agreement = cross_check(ranges, outlier_mm=p.outlier_mm, threshold_mm=p.agreement_threshold_mm) \
+        agreement = cross_check(ranges, outlier_mm=p.outlier_mm, threshold_mm=self.thresholds) \
             if len(ranges) > 1 else Agreement()
         if agreement.disagreeing and len(set(ranges) - set(agreement.disagreeing)) < 2:
             # no two pairs agree with each other: no pair is the odd one out, the rig's geometry is
             # (a tiny calibration left cameras 1–3 mm off): keep them all, and say so — dropping
             # them all left flashes with no mesh at all
-            worst = max(agreement.per_pair[k] for k in agreement.disagreeing)
-            problems.append(f"no two pairs agree (median |Δ| up to {worst:.2f} mm > "
-                            f"{p.agreement_threshold_mm} mm): all kept; check the geometric calibration")
+            worst = max(agreement.disagreeing, key=lambda k: agreement.per_pair[k])
+            problems.append(f"no two pairs agree (median |Δ| up to {agreement.per_pair[worst]:.2f} mm > "
+                            f"{agreement.threshold[worst]:.2f} mm): all kept; check the geometric calibration")
             agreement.disagreeing = []
         for k in agreement.disagreeing:
             problems.append(f"pair {k}: disagrees with every overlapping pair (median |Δ| "
-                            f"{agreement.per_pair[k]:.2f} mm > {p.agreement_threshold_mm} mm): left out of the mesh")
+                            f"{agreement.per_pair[k]:.2f} mm > {agreement.threshold[k]:.2f} mm allowed): "
+                            "left out of the mesh")
             ranges.pop(k)
         # clouds without the dropped outliers (their range-image weight went to 0)
         for k, pr in results.items():

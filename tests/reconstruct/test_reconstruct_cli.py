@@ -49,6 +49,16 @@ def test_a_flash_reconstructed_from_the_command_line(session_copy, capsys):
     code = main(["reconstruct", str(session_copy), "--take", TAKE, "--flashes", "1", "--quiet"])
     text = capsys.readouterr().out
     assert "pts p1" in text and "Δ p4 mm" in text and "1/1 meshes" in text
+    # the second run (flash 1) merged into the take's summary: both flashes are in it
+    s.reload()
+    summary = json.loads((session_copy / "reconstruction" / TAKE / "summary.json").read_text())
+    assert [e["flash"] for e in summary["flashes"]] == [0, 1]
+    assert summary["flashes"][0]["triangles"] == entry["triangles"]
+    art = next(a for a in s.manifest.artifacts if a.name == f"reconstruction-{TAKE}")
+    assert art.params["flashes"] == 2
+    # the thresholds the agreement was judged by are stated (exact cameras: the footprint's part only)
+    assert summary["agreement_thresholds"] and all(t["calibration_mm"] == 0 for t in summary["agreement_thresholds"])
+    assert set(summary["flashes"][1]["agreement_threshold_mm"]) == {"1", "2", "3", "4"}
 
 
 def test_usage_errors_say_what_to_run(session_copy, tmp_path, capsys):

@@ -29,8 +29,8 @@ class Camera:
     ``size`` (width, height) px; ``pair`` the stereo pair it belongs to, ``side`` "left" (the
     clear camera) or "right"; ``filtered`` whether a colour filter sits in front of it; ``sigma``
     the calibration's 1σ uncertainties by name (``rx ry rz`` rad, ``tx ty tz`` mm, ``fx fy cx cy``
-    px; empty for exact cameras) — what the cross-check's threshold allows for
-    (:mod:`studio.reconstruct.tolerance`).
+    px) and its pair's board-triangulation RMS (``pair_triangulation_rms_mm``); empty for exact
+    cameras — what the cross-check's threshold allows for (:mod:`studio.reconstruct.tolerance`).
     """
 
     id: str

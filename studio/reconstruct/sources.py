@@ -51,15 +51,20 @@ def camera_from_geometry(geo, cam) -> Camera:
     ``geo`` is a :class:`studio.calibration.geometric.CameraGeometry` (K, dist, R, t in mm rig →
     camera, size); ``cam`` the session manifest's camera (:class:`studio.session.manifest.Camera`:
     pair, side, filter). Both follow the same conventions (docs/interfaces: rig mm, OpenCV axes),
-    so the conversion is a copy (the calibration's σ too: the cross-check's threshold allows for
-    them); a calibration made for another image size than the camera records is refused, naming
+    so the conversion is a copy (the calibration's σ and the pair's board-triangulation RMS too:
+    the cross-check's threshold allows for them); a calibration made for another image size than the camera records is refused, naming
     the camera.
     """
     size = (int(geo.size[0]), int(geo.size[1]))
     if any(cam.resolution) and tuple(int(x) for x in cam.resolution) != size:
         raise ValueError(f"camera {cam.id}: its geometric calibration holds for {size[0]}×{size[1]} images but the "
                          f"camera records {cam.resolution[0]}×{cam.resolution[1]}; re-run the geometric calibration")
+    from studio.reconstruct.tolerance import PAIR_RMS_KEY
+
     sigma = {k: float(v) for k, v in geo.sigma.items() if v is not None and np.isfinite(v)}
+    pair_rms = geo.residuals.get("pair_triangulation_rms_mm")
+    if pair_rms is not None and np.isfinite(pair_rms):
+        sigma[PAIR_RMS_KEY] = float(pair_rms)
     return Camera(cam.id, geo.K.copy(), geo.dist.copy(), geo.R.copy(), geo.t.copy(), size, int(cam.pair),
                   cam.side, cam.filter is not None, sigma)
 

@@ -13,16 +13,27 @@ the ordered pair (i, j) adds them in quadrature (independent errors):
   virtual rig). ``e_ij`` is the root mean square of the two pairs' ``z² / (f B)``; ``m`` =
   :data:`MATCH_ALLOWANCE_PX`.
 * **Calibration** — a pair's surface moves with its cameras' calibration errors. The stored
-  geometric calibration gives each camera's 1σ parameter uncertainties
+  geometric calibration gives each camera's 1σ pose uncertainties in the rig frame
   (:class:`studio.calibration.geometric.CameraGeometry.sigma`: ``rx ry rz`` rad, the rotation
-  vector of rig → camera; ``tx ty tz`` mm; ``fx fy cx cy`` px); :func:`surface_covariance`
-  propagates them to first order (central differences: each parameter moved by ±σ, the point at
-  the working centre re-triangulated from its unchanged pixels — the linearised error
-  propagation of Hartley & Zisserman 2004, §5.2 / §12.6) into the covariance of the pair's
-  surface point, and ``σ_cal,ij`` is the standard deviation of the difference of the two pairs'
-  points along *j*'s line of sight. Parameters are taken as independent (the store keeps only
-  marginal σ: correlations are unknown). ``n_σ`` = :data:`CALIBRATION_SIGMAS`. Cameras without σ
-  (the virtual rig's true cameras) contribute nothing.
+  vector of rig → camera; ``tx ty tz`` mm) and each pair's board check (``residuals
+  ["pair_triangulation_rms_mm"]``: the board's corners triangulated by the pair against the
+  board's true shape). Only marginal σ are stored, not their correlations, and the two cameras of
+  a pair are calibrated from the same board views: their pose errors are mostly common. So a
+  pair's surface point is modelled (:func:`surface_covariance`) as moved by
+
+  - the pair's *rigid* pose error: each pose parameter of either camera moved by ±σ and applied
+    to the pair as a rigid body (the point then moves with the pair; first order, central
+    differences: the linearised propagation of Hartley & Zisserman 2004, §5.2), the two cameras'
+    covariances averaged (fully correlated within the pair), plus
+  - the pair's own shape error, isotropic with the board check's RMS (per axis RMS / √3): what
+    its relative pose and intrinsics leave on a triangulated point, measured where the board was.
+
+  The intrinsics' marginal σ are not propagated on their own: on the tiny shoot's estimated
+  calibration σ(cx) is 1.2–3.6 px, anticorrelated with the rotations that absorb it — taken as
+  independent they predicted surfaces 30–150 mm apart (3σ) where the pairs agree to 2–3 mm.
+  ``σ_cal,ij`` is the standard deviation of the difference of the two pairs' points along *j*'s
+  line of sight; ``n_σ`` = :data:`CALIBRATION_SIGMAS`. Cameras without σ (the virtual rig's true
+  cameras) contribute nothing.
 
 The threshold is computed once per rig (it depends on the cameras only) and stated in the
 reconstruction's summary next to the measured agreement.
@@ -37,7 +48,7 @@ from scipy.spatial.transform import Rotation
 
 from studio.reconstruct.cameras import Camera, StereoPair
 
-__all__ = ["MATCH_ALLOWANCE_PX", "CALIBRATION_SIGMAS", "PairTolerance", "depth_per_disparity_px",
+__all__ = ["MATCH_ALLOWANCE_PX", "CALIBRATION_SIGMAS", "PAIR_RMS_KEY", "PairTolerance", "depth_per_disparity_px",
            "surface_covariance", "agreement_thresholds"]
 
 #: Disparity discrepancy (px) two healthy pairs may show, as the cross-check's median |Δ|.
@@ -54,7 +65,9 @@ CALIBRATION_SIGMAS = 3.0
 
 _ROT = ("rx", "ry", "rz")
 _TRANS = ("tx", "ty", "tz")
-_INTR = ("fx", "fy", "cx", "cy")
+#: Key of :attr:`Camera.sigma` holding the pair's board check (RMS mm), copied from the stored
+#: calibration's ``residuals["pair_triangulation_rms_mm"]`` by the session source.
+PAIR_RMS_KEY = "pair_triangulation_rms_mm"
 
 
 @dataclass(frozen=True)
@@ -80,61 +93,44 @@ def depth_per_disparity_px(rect, point: np.ndarray) -> float:
     return z * z / (rect.focal * rect.baseline)
 
 
-def _perturbed(cam: Camera, name: str, delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(K, R, t) of ``cam`` with parameter ``name`` moved by ``delta`` (its units)."""
-    K, R, t = cam.K.astype(float).copy(), cam.R.astype(float), cam.t.astype(float).copy()
+def _perturbed_pose(cam: Camera, name: str, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of ``cam`` with pose parameter ``name`` moved by ``delta`` (rad or mm)."""
+    R, t = cam.R.astype(float), cam.t.astype(float).copy()
     if name in _ROT:
         rv = Rotation.from_matrix(R).as_rotvec()
         rv[_ROT.index(name)] += delta
         R = Rotation.from_rotvec(rv).as_matrix()
-    elif name in _TRANS:
-        t[_TRANS.index(name)] += delta
     else:
-        r, c = {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}[name]
-        K[r, c] += delta
-    return K, R, t
+        t[_TRANS.index(name)] += delta
+    return R, t
 
 
-def _ray(K: np.ndarray, R: np.ndarray, t: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(centre, unit direction) in the rig frame of pinhole pixel ``uv`` (2,)."""
-    d = R.T @ np.linalg.solve(K, np.array([uv[0], uv[1], 1.0]))
-    return -R.T @ t, d / np.linalg.norm(d)
-
-
-def _midpoint(c1, d1, c2, d2) -> np.ndarray:
-    """The point halfway between two rays where they pass closest (the linear triangulation)."""
-    A = np.stack([d1, -d2], 1)
-    s = np.linalg.lstsq(A, c2 - c1, rcond=None)[0]
-    return 0.5 * ((c1 + s[0] * d1) + (c2 + s[1] * d2))
-
-
-def _pixel(K, R, t, X) -> np.ndarray:
-    x = K @ (R @ X + t)
-    return x[:2] / x[2]
+def _moved_with(cam: Camera, R: np.ndarray, t: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Where rig point ``X`` appears when ``cam``'s true pose is (R, t) but its calibration says
+    (cam.R, cam.t) — for the whole pair moved with it as a rigid body: the point the calibrated
+    camera places at X's camera coordinates, ``cam.Rᵀ (R X + t − cam.t)``."""
+    return cam.R.T @ (R @ X + t - cam.t)
 
 
 def surface_covariance(pair: StereoPair, point: np.ndarray) -> np.ndarray:
-    """(3, 3) mm² covariance of the point a pair triangulates at rig ``point`` (3,) mm, from its two
-    cameras' calibration σ (module docstring; zeros when neither camera has any)."""
+    """(3, 3) mm² covariance of the point a pair triangulates at rig ``point`` (3,) mm from its
+    calibration's σ: the rigid pose part (both cameras' pose σ, averaged) and the pair's board
+    check, isotropic (module docstring). Zeros when neither camera has any σ."""
     X0 = np.asarray(point, float)
-    cams = (pair.left, pair.right)
-    nominal = [(c.K.astype(float), c.R.astype(float), c.t.astype(float)) for c in cams]
-    pixels = [_pixel(*n, X0) for n in nominal]
     cov = np.zeros((3, 3))
-    for side, cam in enumerate(cams):
-        for name in _ROT + _TRANS + _INTR:
+    cams = (pair.left, pair.right)
+    for cam in cams:
+        for name in _ROT + _TRANS:
             s = float(cam.sigma.get(name, 0.0) or 0.0)
             if not np.isfinite(s) or s <= 0:
                 continue
-            moved = []
-            for sign in (1.0, -1.0):
-                models = list(nominal)
-                models[side] = _perturbed(cam, name, sign * s)
-                rays = [_ray(*models[k], pixels[k]) for k in (0, 1)]
-                moved.append(_midpoint(*rays[0], *rays[1]))
-            dX = 0.5 * (moved[0] - moved[1])
-            cov += np.outer(dX, dX)
-    return cov
+            plus = _moved_with(cam, *_perturbed_pose(cam, name, s), X0)
+            minus = _moved_with(cam, *_perturbed_pose(cam, name, -s), X0)
+            dX = 0.5 * (plus - minus)
+            cov += np.outer(dX, dX) / len(cams)
+    rms = [float(c.sigma.get(PAIR_RMS_KEY, 0.0) or 0.0) for c in cams]
+    rms = max((r for r in rms if np.isfinite(r)), default=0.0)
+    return cov + np.eye(3) * rms * rms / 3.0
 
 
 def agreement_thresholds(pairs: dict[int, StereoPair], rects: dict, centre: np.ndarray, *,

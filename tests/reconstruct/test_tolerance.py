@@ -50,12 +50,14 @@ def test_exact_cameras_allow_the_matching_part_only_and_it_scales_with_the_footp
 
 def test_the_calibration_part_matches_monte_carlo_propagation():
     """The linearised σ of a pair's surface point along another pair's line of sight agrees with
-    the spread of points triangulated through randomly miscalibrated cameras (OpenCV's
-    triangulatePoints), within 10 %."""
+    the spread of points triangulated (OpenCV's triangulatePoints) by the pair moved as a rigid
+    body by a random pose error drawn from its cameras' σ, within 10 %; the pair's board check
+    adds isotropically."""
     import cv2
 
-    sigma = {"rx": 2e-4, "ry": 2e-4, "rz": 2e-4, "tx": 0.05, "ty": 0.05, "tz": 0.1, "fx": 0.8, "fy": 0.8,
-             "cx": 0.5, "cy": 0.5}
+    from studio.reconstruct.tolerance import PAIR_RMS_KEY
+
+    sigma = {"rx": 1e-3, "ry": 1e-3, "rz": 5e-4, "tx": 0.4, "ty": 0.3, "tz": 1.0, "fx": 1.5, "cx": 1.5}
     pairs, rects, centre = _rig(960, 540, sigma)
     pair, other = pairs[1], pairs[2]
     cov = surface_covariance(pair, centre)
@@ -64,29 +66,38 @@ def test_the_calibration_part_matches_monte_carlo_propagation():
     predicted = float(np.sqrt(v @ cov @ v))
     rng = np.random.default_rng(4)
 
-    def projection(cam, K=None, R=None, t=None):
-        return (cam.K if K is None else K) @ np.c_[cam.R if R is None else R, cam.t if t is None else t]
+    def projection(R, t, cam):
+        return cam.K @ np.c_[R, t]
 
-    uv = [(projection(c) @ np.r_[centre, 1.0]) for c in (pair.left, pair.right)]
-    uv = [(p[:2] / p[2]).reshape(2, 1) for p in uv]
+    true = [projection(c.R, c.t, c) @ np.r_[centre, 1.0] for c in (pair.left, pair.right)]
     along = []
-    for _ in range(4000):
-        mats = []
-        for cam in (pair.left, pair.right):
-            d = {k: rng.normal(0.0, s) for k, s in sigma.items()}
-            R = Rotation.from_rotvec(Rotation.from_matrix(cam.R).as_rotvec() + [d["rx"], d["ry"], d["rz"]]).as_matrix()
-            t = cam.t + [d["tx"], d["ty"], d["tz"]]
-            K = cam.K.copy()
-            K[0, 0] += d["fx"]
-            K[1, 1] += d["fy"]
-            K[0, 2] += d["cx"]
-            K[1, 2] += d["cy"]
-            mats.append(projection(cam, K, R, t))
-        X = cv2.triangulatePoints(mats[0], mats[1], uv[0], uv[1])
+    for _ in range(3000):
+        # a rig-frame rigid error of the pair: the left camera's pose moved by its σ, the right one
+        # moved with it (the pair's relative pose unchanged)
+        d = {k: rng.normal(0.0, sigma[k]) for k in ("rx", "ry", "rz", "tx", "ty", "tz")}
+        L = pair.left
+        Rl = Rotation.from_rotvec(Rotation.from_matrix(L.R).as_rotvec() + [d["rx"], d["ry"], d["rz"]]).as_matrix()
+        tl = L.t + [d["tx"], d["ty"], d["tz"]]
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = L.R.T @ Rl, L.R.T @ (tl - L.t)        # rig motion: true = M · calibrated
+        # pixels the true (moved) cameras see of the point; the calibrated cameras triangulate them
+        uv = []
+        for c in (pair.left, pair.right):
+            Rt = np.c_[c.R, c.t] @ M
+            p = c.K @ Rt @ np.r_[centre, 1.0]
+            uv.append((p[:2] / p[2]).reshape(2, 1))
+        X = cv2.triangulatePoints(projection(pair.left.R, pair.left.t, pair.left),
+                                  projection(pair.right.R, pair.right.t, pair.right), uv[0], uv[1])
         along.append(float(v @ (X[:3, 0] / X[3, 0] - centre)))
-    assert predicted > 0.1                     # these σ move a surface by a fraction of a mm
+    assert predicted > 0.3                     # these σ move a surface by about a millimetre
     assert np.std(along) == pytest.approx(predicted, rel=0.1)
-    # and the threshold adds it in quadrature, at 3σ, for both pairs' cameras
+    # the intrinsics' marginal σ are not propagated (module docstring); the board check is, isotropically
+    bare = surface_covariance(replace(pair, left=replace(pair.left, sigma={"fx": 1.5, "cx": 1.5}),
+                                      right=replace(pair.right, sigma={"fx": 1.5, "cx": 1.5})), centre)
+    assert np.allclose(bare, 0.0)
+    checked = replace(pair, left=replace(pair.left, sigma={PAIR_RMS_KEY: 0.9}), right=replace(pair.right, sigma={}))
+    assert np.allclose(surface_covariance(checked, centre), np.eye(3) * 0.9 ** 2 / 3)
+    # and the threshold adds it in quadrature, at 3σ, for both pairs
     th = agreement_thresholds(pairs, rects, centre)[(1, 2)]
     both = float(np.sqrt(v @ (cov + surface_covariance(other, centre)) @ v))
     assert th.calibration == pytest.approx(3.0 * both)

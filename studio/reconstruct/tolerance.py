@@ -30,7 +30,7 @@ the ordered pair (i, j) adds them in quadrature (independent errors):
 
   The intrinsics' marginal σ are not propagated on their own: on the tiny shoot's estimated
   calibration σ(cx) is 1.2–3.6 px, anticorrelated with the rotations that absorb it — taken as
-  independent they predicted surfaces 30–150 mm apart (3σ) where the pairs agree to 2–3 mm.
+  independent they gave thresholds of 75–150 mm (3σ) where the pairs agree to 2–3 mm.
   ``σ_cal,ij`` is the standard deviation of the difference of the two pairs' points along *j*'s
   line of sight; ``n_σ`` = :data:`CALIBRATION_SIGMAS`. Cameras without σ (the virtual rig's true
   cameras) contribute nothing.

@@ -15,10 +15,16 @@ depends on it; its ``version`` changes when the step's code changes what it writ
 
 from __future__ import annotations
 
+from studio.app.executor import Task
 from studio.app.pipeline import Node, register_node
 from studio.session.session import Session
 
-__all__ = ["RADIOMETRIC", "SYNC", "GEOMETRIC", "RECONSTRUCT", "PERFCAP"]
+__all__ = ["RADIOMETRIC", "SYNC", "GEOMETRIC", "RECONSTRUCT", "PERFCAP", "PART_FLASHES"]
+
+#: a take is reconstructed in parts of this many flash numbers (0–7, 8–15, …), one task each; the
+#: temporal prior restarts at each part, so a part's meshes do not depend on who ran it (a farm's
+#: unit of work: ≈ 8 × the time of one flash)
+PART_FLASHES = 8
 
 
 # -- radiometric calibration, per camera --------------------------------------------------------------
@@ -115,6 +121,8 @@ def _sync_run(ctx, session: Session, recordings: list[str]) -> dict[str, str]:
 SYNC = register_node(Node(
     "sync", "Strobe synchronisation", "recording", "1",
     _sync_subjects, _sync_inputs, _sync_outputs, _sync_run, after=("calibrate radiometric",)))
+# one task for all recordings: a camera's clock is fitted jointly over every recording it filmed
+# (studio.sync.pipeline), so recordings synchronised apart would depend on which finished first
 
 
 # -- geometric calibration, per camera (one joint solve over the rig) -------------------------------------
@@ -196,28 +204,66 @@ def _reconstruct_params(session: Session) -> dict:
 
     from studio.reconstruct.pipeline import ReconstructParams
 
-    return dataclasses.asdict(ReconstructParams())
+    return dataclasses.asdict(ReconstructParams()) | {"part_flashes": PART_FLASHES}
+
+
+def _take_flashes(session: Session, take: str) -> list[int]:
+    """The take's flashes every camera recorded whole (from its synchronisation; no decoding)."""
+    from studio.sync import FlashReader
+
+    reader = FlashReader(session)
+    try:
+        if take not in reader.recordings():
+            raise FileNotFoundError(f"take {take!r} is not synchronised; run: studio sync {session.root} --recording {take}")
+        return reader.flashes(take)
+    finally:
+        reader.close()
+
+
+def _reconstruct_split(node: Node, session: Session, takes: list[str], flashes: str | None) -> list[Task]:
+    """One task per part of each take (:func:`studio.reconstruct.steps.flash_parts`); with
+    ``--flashes``, the parts holding those flashes (whole parts: the prior restarts at each). A
+    take whose flashes cannot be listed gets no task: its gather says why."""
+    import dataclasses
+
+    from studio.reconstruct.artifacts import FOLDER
+    from studio.reconstruct.pipeline import ReconstructParams
+    from studio.reconstruct.steps import flash_parts, parse_flash_range, part_summary_path
+
+    params = dataclasses.asdict(ReconstructParams())
+    tasks = []
+    for take in takes:
+        try:
+            available = _take_flashes(session, take)
+        except (FileNotFoundError, ValueError, KeyError):
+            continue
+        chosen = parse_flash_range(flashes, available) if flashes is not None else available
+        for lo, hi in flash_parts(chosen, PART_FLASHES):
+            todo = [f for f in available if lo <= f < hi]
+            tasks.append(Task(node.name, take, f"{lo}:{hi}", "studio.reconstruct.steps:reconstruct_part",
+                              {"take": take, "part": [lo, hi], "flashes": todo, "params": params},
+                              (f"{FOLDER}/{take}/parts/{part_summary_path('', take, (lo, hi)).name}",), len(todo)))
+    return tasks
+
+
+def _reconstruct_gather(ctx, session: Session, take: str) -> str | None:
+    """The take's parts made into its summary and manifest artifacts (client side)."""
+    from studio.reconstruct.steps import assemble_take, flash_parts
+
+    summary = assemble_take(session, take, flash_parts(_take_flashes(session, take), PART_FLASHES))
+    if not any(e["triangles"] for e in summary["flashes"]):
+        return "no flash gave a mesh: " + "; ".join([p for e in summary["flashes"] for p in e["problems"]][:3])
+    return None
 
 
 def _reconstruct_run(ctx, session: Session, takes: list[str]) -> dict[str, str]:
-    from studio.reconstruct.steps import reconstruct_session
-
-    failures = {}
-    for k, take in enumerate(takes):
-        try:
-            summary = reconstruct_session(ctx.subrange(k / len(takes), (k + 1) / len(takes)), session, take)
-        except (FileNotFoundError, ValueError) as exc:   # no geometry / sync: the error says what to run
-            failures[take] = str(exc)
-            continue
-        if not any(e["triangles"] for e in summary["flashes"]):
-            failures[take] = "no flash gave a mesh: " + "; ".join(summary.get("warnings", [])[:3])
-    return failures
+    raise RuntimeError("the reconstruction runs as parts (split/gather): studio.app.pipeline.run runs it")
 
 
 RECONSTRUCT = register_node(Node(
-    "reconstruct", "Reconstruction (meshes per flash)", "take", "1",
+    "reconstruct", "Reconstruction (meshes per flash)", "take", "2",
     _reconstruct_subjects, _reconstruct_inputs, _reconstruct_outputs, _reconstruct_run, _reconstruct_params,
-    after=("calibrate geometric",)))
+    after=("calibrate geometric",), split=_reconstruct_split, gather=_reconstruct_gather, by_flash=True))
 
 
 # -- performance capture, per take (tracked meshes, two textures, chromophore maps, exports) --------------

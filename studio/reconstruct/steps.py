@@ -28,6 +28,7 @@ from studio.reconstruct.sources import FlashSource
 from studio.session.atomic import write_json_atomic
 
 __all__ = ["reconstruct_take", "reconstruct_session", "flash_path", "cloud_path", "parse_flash_range",
+           "flash_parts", "part_summary_path", "reconstruct_part", "assemble_take", "params_from_dict",
            "FOLDER", "MESH_KIND", "CLOUD_KIND", "SUMMARY_KIND"]
 
 
@@ -60,12 +61,32 @@ def parse_flash_range(text: str | None, available: list[int]) -> list[int]:
     return chosen
 
 
+def flash_parts(flashes: list[int], run: int) -> list[tuple[int, int]]:
+    """The parts ``[lo, hi)`` a take's ``flashes`` are cut into: runs of ``run`` flash numbers
+    (0–7, 8–15, … for 8) holding at least one of them. The temporal prior restarts at each part
+    (``reconstruct_take(restart_every=run)``), so a part gives the same meshes whoever runs it,
+    alone or in a whole take."""
+    if run < 1:
+        raise ValueError(f"a part must hold at least one flash (got {run})")
+    starts = sorted({f - f % run for f in flashes})
+    return [(a, a + run) for a in starts]
+
+
+def part_summary_path(out_dir: str | Path, take: str, part: tuple[int, int]) -> Path:
+    """``<out_dir>/<take>/parts/flash-AAAA-BBBB.json``: a part's summary (B excluded)."""
+    return Path(out_dir) / take / "parts" / f"flash-{part[0]:04d}-{part[1]:04d}.json"
+
+
 def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, flashes: list[int] | None = None,
-                     params: ReconstructParams | None = None, on_flash=None) -> dict:
+                     params: ReconstructParams | None = None, on_flash=None, *, restart_every: int | None = None,
+                     summary_path: str | Path | None = None) -> dict:
     """Reconstruct ``flashes`` (default: all) of ``take`` into ``out_dir`` (see the module docstring).
 
     ``on_flash(entry)`` (optional) is called on the worker thread after each flash's files are
-    written, with its summary entry (``path`` and ``cloud`` the files, or None)."""
+    written, with its summary entry (``path`` and ``cloud`` the files, or None). ``restart_every``
+    (optional): the temporal prior also restarts at every flash number divisible by it (the
+    parts of :func:`flash_parts`). The summary goes to ``summary_path`` (default
+    ``<out_dir>/<take>/summary.json``)."""
     t0 = time.perf_counter()
     available = source.flashes(take)
     chosen = list(available) if flashes is None else [f for f in flashes if f in available]
@@ -84,8 +105,8 @@ def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, f
                              f"{take}: flash {f} ({i + 1}/{len(chosen)}), pair {min(done_pairs[0] + 1, n_pairs)}/{n_pairs}")
             done_pairs[0] += 1
 
-        if i > 0 and chosen[i - 1] != f - 1:
-            rc.reset()  # a gap: the previous flash is no prior
+        if i > 0 and (chosen[i - 1] != f - 1 or (restart_every and f % restart_every == 0)):
+            rc.reset()  # a gap (the previous flash is no prior), or the start of a part
         res = rc.flash(take, f, cancel=tick)
         path = flash_path(out_dir, take, f)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -101,7 +122,7 @@ def reconstruct_take(ctx, source: FlashSource, take: str, out_dir: str | Path, f
         if on_flash is not None:
             on_flash(entry)
     summary["seconds"] = time.perf_counter() - t0
-    write_json_atomic(Path(out_dir) / take / "summary.json", summary)
+    write_json_atomic(Path(summary_path) if summary_path else Path(out_dir) / take / "summary.json", summary)
     if ctx is not None:
         ctx.progress(1.0, f"{take}: {len(written)} flashes reconstructed")
     return summary
@@ -119,20 +140,9 @@ def reconstruct_session(ctx, session, take: str, flashes: list[int] | None = Non
     source = SessionSource(s)
     out_dir = s.path(FOLDER)
 
-    def rel(path: str) -> str:
-        return Path(path).resolve().relative_to(Path(s.root).resolve()).as_posix()
-
     def record(entry: dict) -> None:
-        f = int(entry["flash"])
-        common = {"take": take, "flash": f}
-        if entry["path"]:
-            s.add_artifact(Artifact(f"mesh-{take}-{f:04d}", MESH_KIND, rel(entry["path"]), step="reconstruct",
-                                    params=common | {"triangles": entry["triangles"], "vertices": entry["vertices"],
-                                                     "points": entry["points"], "agreement_mm": entry["agreement_mm"],
-                                                     "problems": len(entry["problems"])}))
-        if entry["cloud"]:
-            s.add_artifact(Artifact(f"cloud-{take}-{f:04d}", CLOUD_KIND, rel(entry["cloud"]), step="reconstruct",
-                                    params=common | {"points": entry["points"]}))
+        for a in _flash_artifacts(s, take, entry):
+            s.add_artifact(a)
 
     try:
         summary = reconstruct_take(ctx, source, take, out_dir, flashes, params, on_flash=record)
@@ -140,9 +150,114 @@ def reconstruct_session(ctx, session, take: str, flashes: list[int] | None = Non
         source.close()
     summary["session"] = str(s.root)
     summary["warnings"] = list(source.warnings)
-    s.add_artifact(Artifact(f"reconstruction-{take}", SUMMARY_KIND, rel(str(Path(out_dir) / take / "summary.json")),
-                            step="reconstruct",
-                            params={"take": take, "flashes": len(summary["flashes"]),
-                                    "triangles": sum(e["triangles"] for e in summary["flashes"]),
-                                    "problems": sum(len(e["problems"]) for e in summary["flashes"])}))
+    s.add_artifact(_summary_artifact(s, take, summary))
     return summary
+
+
+def _rel(s, path: str | Path) -> str:
+    return Path(path).resolve().relative_to(Path(s.root).resolve()).as_posix()
+
+
+def _flash_artifacts(s, take: str, entry: dict) -> list:
+    """The manifest artifacts of one flash's summary entry (its mesh and its cloud, when written)."""
+    from studio.session import Artifact
+
+    f = int(entry["flash"])
+    common = {"take": take, "flash": f}
+    out = []
+    if entry["path"]:
+        out.append(Artifact(f"mesh-{take}-{f:04d}", MESH_KIND, _rel(s, entry["path"]), step="reconstruct",
+                            params=common | {"triangles": entry["triangles"], "vertices": entry["vertices"],
+                                             "points": entry["points"], "agreement_mm": entry["agreement_mm"],
+                                             "problems": len(entry["problems"])}))
+    if entry["cloud"]:
+        out.append(Artifact(f"cloud-{take}-{f:04d}", CLOUD_KIND, _rel(s, entry["cloud"]), step="reconstruct",
+                            params=common | {"points": entry["points"]}))
+    return out
+
+
+def _summary_artifact(s, take: str, summary: dict):
+    from studio.session import Artifact
+
+    return Artifact(f"reconstruction-{take}", SUMMARY_KIND, _rel(s, Path(s.path(FOLDER)) / take / "summary.json"),
+                    step="reconstruct",
+                    params={"take": take, "flashes": len(summary["flashes"]),
+                            "triangles": sum(e["triangles"] for e in summary["flashes"]),
+                            "problems": sum(len(e["problems"]) for e in summary["flashes"])})
+
+
+# -- a take in parts (the pipeline's tasks: studio.app.pipeline_steps) ---------------------------------------
+def reconstruct_part(ctx, session_root: str, take: str, part: list[int], flashes: list[int],
+                     params: dict | None = None) -> dict:
+    """Task: reconstruct ``flashes`` (those of part ``[lo, hi)`` to do) of ``take`` from the session
+    at ``session_root`` (on shared storage: this runs on a farm's worker as well), writing their PLYs
+    and the part's summary (:func:`part_summary_path`) atomically; nothing is recorded in the manifest
+    (the client does that when the take is whole: :func:`assemble_take`). ``params``: a
+    :class:`ReconstructParams` as a dict (``dataclasses.asdict``), default the defaults.
+    Returns a small dict: flashes, triangles, seconds."""
+    from studio.reconstruct.sources import SessionSource
+
+    lo, hi = int(part[0]), int(part[1])
+    rp = params_from_dict(params) if params else ReconstructParams()
+    source = SessionSource(session_root)
+    try:
+        out_dir = source.session.path(FOLDER)
+        summary = reconstruct_take(ctx, source, take, out_dir, [int(f) for f in flashes], rp, restart_every=hi - lo,
+                                   summary_path=part_summary_path(out_dir, take, (lo, hi)))
+    finally:
+        source.close()
+    return {"flashes": len(summary["flashes"]), "triangles": sum(e["triangles"] for e in summary["flashes"]),
+            "seconds": round(summary["seconds"], 3)}
+
+
+def assemble_take(session, take: str, parts: list[tuple[int, int]], warnings: list[str] = ()) -> dict:
+    """Client side: the parts' summaries of ``take`` made into its ``summary.json``, and every
+    flash's mesh and cloud and the take's summary recorded in the manifest in one write. Raises
+    FileNotFoundError naming a part whose summary is missing (``studio run`` redoes it)."""
+    import json
+
+    from studio.session import Session
+
+    s = session if isinstance(session, Session) else Session.open(session, check_files=False)
+    out_dir = s.path(FOLDER)
+    flashes, problems, voxel, seconds = [], [], None, 0.0
+    for part in parts:
+        path = part_summary_path(out_dir, take, part)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise FileNotFoundError(f"take {take!r}: flashes {part[0]}–{part[1] - 1} have no summary ({path}); "
+                                    f"run: studio run {s.root} --take {take}") from None
+        flashes += data["flashes"]
+        problems += [p for p in data.get("problems", []) if p not in problems]
+        voxel = data.get("voxel_mm", voxel)
+        seconds += float(data.get("seconds", 0.0))
+    flashes.sort(key=lambda e: int(e["flash"]))
+    summary = {"take": take, "flashes": flashes, "voxel_mm": voxel, "problems": problems, "seconds": seconds,
+               "parts": [list(p) for p in parts], "session": str(s.root), "warnings": list(warnings)}
+    write_json_atomic(Path(out_dir) / take / "summary.json", summary)
+    new = [a for e in flashes for a in _flash_artifacts(s, take, e)] + [_summary_artifact(s, take, summary)]
+    missing = [a.path for a in new if not s.path(a.path).exists()]
+    if missing:
+        raise FileNotFoundError(f"take {take!r}: {len(missing)} reconstruction files are missing ({missing[0]}, …); "
+                                f"run: studio run {s.root} --take {take}")
+    import datetime as _dt
+
+    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    names = {a.name for a in new}
+    for a in new:
+        a.created = a.created or now
+
+    def put(m) -> None:
+        m.artifacts = [a for a in m.artifacts if a.name not in names] + new
+
+    s.update(put)
+    return summary
+
+
+def params_from_dict(d: dict) -> ReconstructParams:
+    """A :class:`ReconstructParams` from its ``dataclasses.asdict`` (what travels in a task)."""
+    from studio.reconstruct.stereo import StereoParams
+
+    d = dict(d)
+    return ReconstructParams(**(d | {"stereo": StereoParams(**d.get("stereo", {}))}))

@@ -165,12 +165,15 @@ class SubjectState:
 class RunReport:
     """What :func:`run` did: ``ran`` (step, subject) that succeeded, ``failed`` with errors,
     ``skipped`` those already done, ``parts`` (step, subject, part) of subjects done in parts;
-    ``seconds`` per step; ``final`` the states after the run."""
+    ``tasks`` one dict per task run (step, subject, part, seconds from submission to its end, error,
+    and its small result: a Dask worker adds ``_worker``); ``seconds`` per step; ``final`` the
+    states after the run."""
 
     ran: list[tuple[str, str]] = field(default_factory=list)
     failed: dict[tuple[str, str], str] = field(default_factory=dict)
     skipped: list[tuple[str, str]] = field(default_factory=list)
     parts: list[tuple[str, str, str]] = field(default_factory=list)
+    tasks: list[dict] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
     final: list[SubjectState] = field(default_factory=list)
 
@@ -337,7 +340,10 @@ def _run_node(ctx: Progress, session: Session, node: Node, todo: list[SubjectSta
     parted = {s.subject for s in todo} if node.gather is not None or any(t.part for t in tasks) else set()
     failed: dict[str, str] = {}
     span = 0.9 if parted else 1.0
+    t0 = time.perf_counter()
     for task, result, error in executor.map(ctx.subrange(0.0, span), str(session.root), tasks):
+        report.tasks.append({"step": node.name, "subject": task.subject, "part": task.part, "error": error,
+                             "seconds": round(time.perf_counter() - t0, 3), "result": result})
         if task.part:
             if error is None:
                 report.parts.append((node.name, task.subject, task.part))

@@ -79,7 +79,7 @@ def run_run(args) -> int:
     if args.json:
         json.dump({"session": str(root), "ran": [list(x) for x in report.ran], "parts": [list(x) for x in report.parts],
                    "failed": [{"step": s, "subject": j, "error": e} for (s, j), e in report.failed.items()],
-                   "skipped": len(report.skipped), "seconds": report.seconds,
+                   "skipped": len(report.skipped), "seconds": report.seconds, "tasks": report.tasks,
                    "steps": _json_rows(report.final)}, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:

@@ -69,13 +69,15 @@ def _warm() -> float:
     return time.perf_counter() - t0
 
 
-def timed_run(root: Path, executor, label: str) -> dict:
-    """One forced reconstruction of the take on ``executor``: wall seconds, load, per-task costs."""
+def timed_run(root: Path, executor, label: str, flashes: str | None = None) -> dict:
+    """One forced reconstruction of the take (or of its parts holding ``flashes``) on ``executor``:
+    wall seconds, load, per-task costs."""
     from studio.app import pipeline
 
     before = load1()
     t0 = time.perf_counter()
-    report = pipeline.run(None, root, only="reconstruct", force=True, executor=executor)
+    report = pipeline.run(None, root, only="reconstruct", force=True, executor=executor,
+                          take="neutral" if flashes else None, flashes=flashes)
     wall = time.perf_counter() - t0
     if report.failed:
         raise SystemExit(f"{label}: {report.failed}")
@@ -89,18 +91,48 @@ def timed_run(root: Path, executor, label: str) -> dict:
     return out
 
 
-def simulate(task_s: float, n_tasks: int, workers: int, serial_s: float, bytes_per_task: float,
+def _noop(*_args) -> int:
+    return 0
+
+
+def serial_costs(root: Path, n: int = 200) -> dict:
+    """The per-task costs that are serial on a farm, measured: the scheduler's round trip of a
+    no-op task on a 2-worker LocalCluster (submitted together, as the pipeline does), and the
+    client's ledger write of a finished part (:func:`studio.app.pipeline._record`, the real one,
+    on a ledger of ``n`` parts)."""
+    from distributed import wait
+
+    from studio.app import pipeline
+    from studio.app.dask_executor import DaskExecutor
+
+    ex = DaskExecutor.local(2)
+    try:
+        ex.client.run(_noop)
+        t0 = time.perf_counter()
+        wait([ex.client.submit(_noop, i, pure=False) for i in range(n)])
+        sched = (time.perf_counter() - t0) / n
+    finally:
+        ex.close()
+    t0 = time.perf_counter()
+    for i in range(n):
+        pipeline._record(root, {"bench": {"take": {"key": "k", "state": "partial", "parts": {f"{i}:{i + 1}": "now"}}}})
+    record = (time.perf_counter() - t0) / n
+    return {"scheduler_s_per_task": round(sched, 4), "ledger_write_s_per_task": round(record, 4)}
+
+
+def simulate(task_s: float, n_tasks: int, workers: int, fixed_s: float, serial_s: float, bytes_per_task: float,
              storage_bytes_s: float) -> float:
     """Wall seconds of ``n_tasks`` equal parts on ``workers``: rounds of ``workers`` parts, each
-    its compute time plus its read from the shared storage, which the ``min(workers, n)`` parts
-    running at once share (bandwidth ``storage_bytes_s``); the per-task work outside the task
-    (scheduler, transfer, the client's ledger write: ``serial_s``) is taken as serial — a
-    pessimistic bound — and overlaps the compute."""
+    its compute time ``task_s`` plus its fixed cost on the worker ``fixed_s`` (opening the session,
+    the rectifications) plus its read from the shared storage, which the ``min(workers, n)`` parts
+    running at once share (bandwidth ``storage_bytes_s``); the serial per-task work (scheduler,
+    the client's ledger write: ``serial_s``) overlaps the compute but cannot go faster than one
+    task at a time."""
     import math
 
     concurrent = min(workers, n_tasks)
     read_s = bytes_per_task * concurrent / storage_bytes_s
-    compute = math.ceil(n_tasks / workers) * (task_s + read_s)
+    compute = math.ceil(n_tasks / workers) * (task_s + fixed_s + read_s)
     return max(compute, n_tasks * serial_s) + serial_s
 
 
@@ -110,6 +142,10 @@ def main() -> None:
     ap.add_argument("--part", type=int, default=2, help="flash numbers per part (task)")
     ap.add_argument("--work", default="/tmp/studio-bench-farm")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--only-flashes", metavar="A:B", help="reconstruct the parts holding these flashes only")
+    ap.add_argument("--no-local", action="store_true", help="skip the in-process run")
+    ap.add_argument("--model-only", action="store_true",
+                    help="re-use the timed runs of results/bench_farm.json; measure the serial costs and model again")
     args = ap.parse_args()
 
     from studio.app import pipeline_steps
@@ -119,20 +155,23 @@ def main() -> None:
     pipeline_steps.PART_FLASHES = args.part
     work = Path(args.work)
     root = prepare(work, args.flashes)
-    runs = []
+    runs = json.loads((Path(__file__).parent / "results" / "bench_farm.json").read_text())["runs"] if args.model_only else []
     video_bytes = sum(p.stat().st_size for p in (root / "takes").rglob("*.mp4"))   # the take's eight videos
-    for rep in range(args.repeat):
-        copy = work / "run"
+    copy = work / "run"
+    if args.model_only and not copy.exists():
+        shutil.copytree(root, copy)
+    for rep in range(0 if args.model_only else args.repeat):
         shutil.rmtree(copy, ignore_errors=True)
         shutil.copytree(root, copy)
         _warm()
-        runs.append(timed_run(copy, LocalExecutor(), "local (this process, numba 2 threads)"))
+        if not args.no_local:
+            runs.append(timed_run(copy, LocalExecutor(), "local (this process, numba 2 threads)", args.only_flashes))
         for n in (1, 2):
             t0 = time.perf_counter()
             ex = DaskExecutor.local(n)
             start = time.perf_counter() - t0
             warm = ex.client.run(_warm)
-            r = timed_run(copy, ex, f"LocalCluster {n} worker{'s' if n > 1 else ''}")
+            r = timed_run(copy, ex, f"LocalCluster {n} worker{'s' if n > 1 else ''}", args.only_flashes)
             r.update(workers=n, cluster_start_s=round(start, 2), warm_s={k: round(v, 2) for k, v in warm.items()})
             ex.close()
             runs.append(r)
@@ -145,15 +184,20 @@ def main() -> None:
     task_s = one["sum_task_s"] / n_tasks
     overhead = max(one["wall_s"] - one["sum_task_s"], 0.0) / n_tasks   # submission, transfer, recording
     print(f"2 workers vs 1: {speedup:.2f}× ({one['wall_s']:.1f} s → {two['wall_s']:.1f} s; load "
-          f"{one['load_before']}/{two['load_before']}); local in-process {best[runs[0]['label']]['wall_s']:.1f} s")
+          f"{one['load_before']}/{two['load_before']}); " + ", ".join(f"{k} {v['wall_s']:.1f} s" for k, v in best.items()))
     # the farm model, fed by what was measured; the storage bandwidth is an assumption, stated
-    model = {"task_s": round(task_s, 2), "flashes_per_task": args.part, "serial_s_per_task": round(overhead, 3),
-             "bytes_per_task": int(video_bytes / max(args.flashes / args.part, 1)), "storage_bytes_s": 1.0e9}
+    serial = serial_costs(work / "run")
+    serial_s = serial["scheduler_s_per_task"] + serial["ledger_write_s_per_task"]
+    fixed_s = max(overhead - serial_s, 0.0)
+    model = {"task_s": round(task_s, 2), "flashes_per_task": args.part, "fixed_s_per_task": round(fixed_s, 3),
+             **serial, "bytes_per_task": int(video_bytes / max(args.flashes / args.part, 1)), "storage_bytes_s": 1.0e9}
+    print(f"per task: {task_s:.1f} s compute, {fixed_s:.2f} s fixed on the worker, scheduler "
+          f"{serial['scheduler_s_per_task'] * 1000:.1f} ms, ledger write {serial['ledger_write_s_per_task'] * 1000:.1f} ms")
     take = 3000 // args.part   # a 100 s take at 30 flashes per second, in parts of args.part
-    sim = {w: round(simulate(model["task_s"], take, w, model["serial_s_per_task"], model["bytes_per_task"],
+    sim = {w: round(simulate(model["task_s"], take, w, fixed_s, serial_s, model["bytes_per_task"],
                              model["storage_bytes_s"]), 1) for w in (1, 2, 10, 50, 100)}
     print("simulated 3000-flash take: " + ", ".join(f"{w} workers {s:.0f} s ({sim[1] / s:.1f}×)" for w, s in sim.items()))
-    save("bench_farm", {"flashes": args.flashes, "part_flashes": args.part, "runs": runs,
+    save("bench_farm", {"flashes": args.only_flashes or args.flashes, "part_flashes": args.part, "runs": runs,
                         "speedup_2_vs_1": round(speedup, 3), "model": model,
                         "simulated_3000_flash_take_s": sim})
 

@@ -258,10 +258,13 @@ def _strobe_cmd(args, cfg, P):
 
 
 def _emulate(args) -> int:
-    from studio.rig.discovery import emulator_link_path
+    from studio.rig.discovery import RuntimeDirError, emulator_link_path
     from studio.rig.emulator import EmulatorError, FirmwareEmulator
 
-    link = args.link or str(emulator_link_path())
+    try:
+        link = args.link or str(emulator_link_path())
+    except RuntimeDirError as exc:
+        raise CliError(f"{exc} (or give the link with --link)") from None
     emu = FirmwareEmulator(speed=args.speed, pinlog=args.pinlog, link=link)
     try:
         emu.start()

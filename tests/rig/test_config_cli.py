@@ -70,6 +70,78 @@ def test_discovery_classifies_usb_ids_and_offers_the_emulators():
     assert cands[-1].url == SIM_URL and cands[-1].kind == "sim"
 
 
+# -- the emulator's pty link lives in a private per-user folder (issue 14 §4) ------------------
+@pytest.fixture
+def shared_tmp(tmp_path, monkeypatch):
+    """A stand-in for the shared /tmp, with no XDG_RUNTIME_DIR (as under cron or ssh without systemd)."""
+    import tempfile
+
+    monkeypatch.delenv("XDG_RUNTIME_DIR", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    return tmp_path
+
+
+def test_the_pty_link_fallback_is_a_private_folder_made_0700(shared_tmp):
+    import os
+    import stat
+
+    from studio.rig.discovery import emulator_link_path
+
+    link = emulator_link_path()
+    folder = link.parent
+    assert folder.parent == shared_tmp and str(os.getuid()) in folder.name
+    st = os.lstat(folder)
+    assert stat.S_ISDIR(st.st_mode) and stat.S_IMODE(st.st_mode) == 0o700 and st.st_uid == os.getuid()
+    assert emulator_link_path() == link  # stable: `studio rig ports` finds what `emulate` made
+
+
+def test_a_private_xdg_runtime_dir_is_used_and_a_shared_one_is_not(shared_tmp, monkeypatch):
+    import os
+
+    from studio.rig.discovery import emulator_link_path
+
+    xdg = shared_tmp / "run-user"
+    xdg.mkdir(mode=0o700)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(xdg))
+    assert emulator_link_path().parent == xdg
+    os.chmod(xdg, 0o1777)  # world-writable: not private, so the fallback is used
+    assert emulator_link_path().parent.parent == shared_tmp
+
+
+@pytest.mark.parametrize("plant", ["open folder", "symlink"])
+def test_a_planted_runtime_folder_is_refused_naming_it(shared_tmp, plant, capsys):
+    import os
+
+    from studio.rig.discovery import RuntimeDirError, emulator_link_path, runtime_dir
+
+    path = runtime_dir(create=False)
+    if plant == "open folder":
+        path.mkdir(mode=0o777)
+        os.chmod(path, 0o777)
+    else:
+        elsewhere = shared_tmp / "attacker"
+        elsewhere.mkdir(mode=0o700)
+        path.symlink_to(elsewhere)
+    with pytest.raises(RuntimeDirError, match=str(path)):
+        emulator_link_path()
+    # the CLI says so in one line, before starting anything
+    code = main(["rig", "emulate", "--for", "1"])
+    assert code == 2 and str(path) in capsys.readouterr().err
+
+
+def test_discovery_ignores_a_link_in_a_folder_that_is_not_private(shared_tmp):
+    import os
+
+    from studio.rig.discovery import runtime_dir
+
+    path = runtime_dir(create=False)
+    path.mkdir(mode=0o700)
+    (path / "studio-rig-emulator-pty").symlink_to("/dev/null")
+    assert any(c.kind == "emulator" for c in discover())
+    os.chmod(path, 0o755)
+    assert not any(c.kind == "emulator" for c in discover())
+
+
 # -- CLI --------------------------------------------------------------------------------------
 def run_cli(capsys, *argv):
     code = main(list(argv))

@@ -56,6 +56,9 @@ def main() -> None:
         shutil.rmtree(out / "session" / store.FOLDER, ignore_errors=True)
         runs = []
         for _ in range(2):        # the second run has warm caches (decoders, colour-science tables)
+            # ... but not the session's measurement cache: this times the whole measurement
+            # (benchmarks/bench_measurement_cache.py times the cached run)
+            shutil.rmtree(out / "session" / "pipeline" / "cache", ignore_errors=True)
             t0 = time.perf_counter()
             run = calibrate_session(None, out / "session")
             runs.append(time.perf_counter() - t0)

@@ -1,7 +1,9 @@
 """One camera's chart footage → its patch values: average the frames, find the chart, sample.
 
 :func:`measure_camera` is an engine step (``ctx`` a :class:`studio.engine.Progress`, or None): it
-reports progress while decoding and can be cancelled between frames.
+reports progress while decoding and can be cancelled between frames. Its result is cached in the
+session (:mod:`studio.calibration.cache`), keyed by the video's content, the chart, the frames
+averaged, the corners given and :data:`VERSION`: an unchanged camera is not decoded again.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from studio.calibration.cache import MeasurementCache
 from studio.calibration.detection import ChartDetection, detect_chart, detection_from_corners
 from studio.calibration.errors import CalibrationInputError, ChartFootageError
 from studio.calibration.frames import average_frames, chart_video
@@ -18,7 +21,11 @@ from studio.core.charts import chart as get_chart
 from studio.engine.progress import Progress, as_progress
 from studio.session import Session
 
-__all__ = ["ChartMeasurement", "measure_camera"]
+__all__ = ["ChartMeasurement", "measure_camera", "VERSION"]
+
+#: version of the chart measurement (averaging, detection, sampling): bump it when what they
+#: compute from the same footage changes, so cached measurements are made again
+VERSION = 1
 
 
 @dataclass
@@ -49,18 +56,28 @@ class ChartMeasurement:
 
 
 def measure_camera(session: Session, camera_id: str, chart_name: str, *, manual=None, n_frames: int | None = None,
-                   ctx: Progress | None = None) -> ChartMeasurement:
+                   ctx: Progress | None = None, cache: bool = True) -> ChartMeasurement:
     """Measure ``chart_name``'s patches in ``camera_id``'s chart footage.
 
     ``manual``: a :class:`ChartDetection` (e.g. saved in the session) or (4, 2) clicked corners
     (TL, TR, BR, BL of the patch grid as printed, image px) — used instead of detection.
     ``n_frames``: frames to average (default all). ``ctx``: job context (progress, cancel).
+    ``cache``: reuse (and store) the session's cached measurement of these inputs.
     Raises :class:`~studio.calibration.errors.ChartFootageError` (no or unreadable footage),
     :class:`~studio.calibration.errors.ChartNotFound` / :class:`~studio.calibration.errors.WrongChart`.
     """
     chart = get_chart(chart_name)
     video = chart_video(session, chart_name, camera_id)
     path = session.path(video.path)
+    store = MeasurementCache(session, "chart", VERSION)
+    subject = f"{camera_id}-{chart_name}"
+    key = None
+    if cache:
+        key = store.key([video.path], _params(session, camera_id, chart_name, manual, n_frames))
+        hit = store.load(subject, key)
+        if hit is not None:
+            as_progress(ctx).progress(1.0, f"{camera_id}: {chart_name} measured (cached)")
+            return _from_cache(camera_id, chart_name, *hit)
     wrong_size = session.video_problems(camera_id, video, decode=False).get("resolution")
     if wrong_size:   # chart geometry and corners are in this camera's pixels: another size is another video
         raise ChartFootageError(f"chart footage of camera {camera_id}: {wrong_size}")
@@ -80,5 +97,28 @@ def measure_camera(session: Session, camera_id: str, chart_name: str, *, manual=
     samples = sample_patches(avg.mean, detection, chart)
     noise = sample_patches(avg.std, detection, chart, trim=0.0, saturated=np.inf, clip=np.inf, dark=-np.inf)
     ctx.progress(1.0, f"{camera_id}: {chart_name} measured")
-    return ChartMeasurement(camera_id, chart_name, samples.mean, samples.std, noise.mean, samples.n_pixels,
-                            avg.n_frames, samples.flags, detection)
+    m = ChartMeasurement(camera_id, chart_name, samples.mean, samples.std, noise.mean, samples.n_pixels,
+                         avg.n_frames, samples.flags, detection)
+    if key is not None:
+        store.save(subject, key, {"codes": m.codes, "std": m.std, "temporal_std": m.temporal_std,
+                                  "n_pixels": m.n_pixels, "flags": np.array(m.flags, dtype=str)},
+                   {"n_frames": int(m.n_frames), "detection": m.detection.to_dict()})
+    return m
+
+
+def _params(session: Session, camera_id: str, chart_name: str, manual, n_frames: int | None) -> dict:
+    """What a chart measurement depends on besides the video's bytes (its cache key)."""
+    if isinstance(manual, ChartDetection):
+        corners = manual.to_dict()
+    elif manual is not None:
+        corners = np.asarray(manual, dtype=float).tolist()
+    else:
+        corners = None
+    return {"camera": camera_id, "chart": chart_name, "n_frames": n_frames, "manual": corners,
+            "resolution": list(session.manifest.rig.camera(camera_id).resolution)}
+
+
+def _from_cache(camera_id: str, chart_name: str, arrays: dict, meta: dict) -> ChartMeasurement:
+    return ChartMeasurement(camera_id, chart_name, arrays["codes"], arrays["std"], arrays["temporal_std"],
+                            arrays["n_pixels"], int(meta["n_frames"]), [str(f) for f in arrays["flags"]],
+                            ChartDetection.from_dict(meta["detection"]))

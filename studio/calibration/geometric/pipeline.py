@@ -119,9 +119,13 @@ def _reader(session: Session, tones):
                                     f"run: studio sync {session.root} — then calibrate again") from None
 
 
-def detect_session(ctx, session: Session, *, tones=None) -> SessionViews:
-    """Corners of every camera in every flash of every board recording (module docstring)."""
+def detect_session(ctx, session: Session, *, tones=None, cache: bool = True) -> SessionViews:
+    """Corners of every camera in every flash of every board recording (module docstring).
+    ``cache``: reuse (and store) each recording and camera's detections cached in the session
+    (:mod:`.detect_cache`: keyed by the video, the sync, the tone curve and the board)."""
     import warnings as _warnings
+
+    from studio.calibration.geometric.detect_cache import BoardCache
 
     from studio.sync.errors import SyncError
 
@@ -152,22 +156,37 @@ def detect_session(ctx, session: Session, *, tones=None) -> SessionViews:
                             f"recording {rec} has no synchronised footage of camera {cam} (run studio sync; "
                             "see its warnings)")
                         continue
-                    jobs.append((rec, cam, board, reader.flashes(rec)))
+                    jobs.append((rec, cam, board, reader.flashes(rec), b.videos[cam].path))
             total = sum(len(j[3]) for j in jobs) or 1
             done = 0
             detectors = {}
-            for rec, cam, board, flashes in jobs:
-                det = detectors.setdefault(rec, _detector(board))
-                for f in flashes:
-                    ctx.progress(done / total, f"{rec}: {cam} flash {f}")
-                    done += 1
-                    try:
-                        frame = reader.image(rec, f, cam)
-                    except SyncError as exc:
-                        out.notes.setdefault(cam, []).append(str(exc))
-                        continue
-                    d = detect_corners(frame.linear, board, view=f"{rec}:{f}", where=f"camera {cam}, recording {rec}",
-                                       detector=det, row_purity=frame.purity)
+            cached = BoardCache(session) if cache else None
+            for rec, cam, board, flashes, video in jobs:
+                key = cached.key(rec, cam, video, out.boards[rec], flashes, reader.tone(cam).lut) if cached else None
+                hit = cached.load(rec, cam, key) if cached else None
+                if hit is not None:
+                    ctx.progress(done / total, f"{rec}: {cam} (cached)")
+                    done += len(flashes)
+                    dets, errors = hit
+                else:
+                    det = detectors.setdefault(rec, _detector(board))
+                    dets, errors = [], []
+                    for f in flashes:
+                        ctx.progress(done / total, f"{rec}: {cam} flash {f}")
+                        done += 1
+                        try:
+                            frame = reader.image(rec, f, cam)
+                        except SyncError as exc:
+                            errors.append(str(exc))
+                            continue
+                        dets.append(detect_corners(frame.linear, board, view=f"{rec}:{f}",
+                                                   where=f"camera {cam}, recording {rec}", detector=det,
+                                                   row_purity=frame.purity))
+                    if cached:
+                        cached.save(rec, cam, key, dets, errors)
+                if errors:
+                    out.notes.setdefault(cam, []).extend(errors)
+                for d in dets:
                     out.detections.setdefault(cam, {})[d.view] = d
                     out.sizes[cam] = d.size
         finally:

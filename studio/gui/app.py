@@ -52,7 +52,29 @@ def run_gui(setup=None) -> int:
     if setup is not None:
         setup(window)
     window.show()
+    _screenshot_from_env(app, window)
     return app.exec()
+
+
+def _screenshot_from_env(app: QApplication, window) -> None:
+    """``STUDIO_SCREENSHOT=PATH[:SECONDS]``: save the window as a PNG after SECONDS (default 8)
+    of the event loop running, then quit — how ``packaging/smoke`` sees that a built bundle's GUI
+    really opens (under a virtual X server; the picture is looked at, not only its size)."""
+    import os
+
+    spec = os.environ.get("STUDIO_SCREENSHOT")
+    if not spec:
+        return
+    path, _, secs = spec.partition(":")
+    from PySide6.QtCore import QTimer
+
+    def shoot():
+        ok = window.grab().save(path)
+        print(f"studio: screenshot {'saved to ' + path if ok else 'could not be saved to ' + path}",
+              file=sys.stderr)
+        app.exit(0 if ok else 1)
+
+    QTimer.singleShot(int(float(secs or 8) * 1000), shoot)
 
 
 def _warm(ctx) -> float:

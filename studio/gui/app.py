@@ -58,8 +58,9 @@ def run_gui(setup=None) -> int:
 
 def _screenshot_from_env(app: QApplication, window) -> None:
     """``STUDIO_SCREENSHOT=PATH[:SECONDS]``: save the window as a PNG after SECONDS (default 8)
-    of the event loop running, then quit — how ``packaging/smoke`` sees that a built bundle's GUI
-    really opens (under a virtual X server; the picture is looked at, not only its size)."""
+    of the event loop running, then close it as a user would (jobs cancelled, layout saved) and
+    quit — how ``packaging/smoke`` sees that a built bundle's GUI really opens (under a virtual X
+    server; the picture is looked at, not only its size)."""
     import os
 
     spec = os.environ.get("STUDIO_SCREENSHOT")
@@ -72,6 +73,7 @@ def _screenshot_from_env(app: QApplication, window) -> None:
         ok = window.grab().save(path)
         print(f"studio: screenshot {'saved to ' + path if ok else 'could not be saved to ' + path}",
               file=sys.stderr)
+        window.close()
         app.exit(0 if ok else 1)
 
     QTimer.singleShot(int(float(secs or 8) * 1000), shoot)

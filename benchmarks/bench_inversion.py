@@ -5,12 +5,27 @@ The texture is the virtual face (studio.synth) at 2048², rendered through the d
 with 0.5 % noise; the temporal frame carries a blood change (flushed cheeks) and moved specular.
 Issue targets on 2 cores: temporal ≥ 20 Mtexel/s, six ≥ 5 Mtexel/s.
 
-Run: python benchmarks/bench_inversion.py [--size 2048] [--baseline 1500]
+**Population textures** (issue 12 item 5): 1024² textures whose texels span the population —
+melanin U(0.01, 0.3), hemoglobin U(0.005, 0.1), specular U(0, 0.2), shading U(0.7, 1.0), drawn
+independently per texel (no spatial coherence, so the previous texel is no start), rendered through
+the default camera pair's lookup surfaces, without and with 0.5 % multiplicative noise; temporal
+mode on a second frame with +50 % blood everywhere and a new specular draw, melanin held from the
+six-mode result of the first frame. The per-texel least-squares baseline runs on the same texels
+in the same run.
+
+The machine is shared: every speed figure is printed with the 1-minute load average at the time,
+and as well as the wall-clock rate, the rate from the process's CPU time ×2 cores ("cpu-2core":
+what two cores the benchmark had to itself would give, robust to the other jobs' load but not to
+their cache pressure).
+
+Run: python benchmarks/bench_inversion.py [--size 2048] [--population 1024] [--baseline 1500]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import time
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -48,11 +63,62 @@ def scipy_baseline(pixels: np.ndarray, model, n: int) -> tuple[float, np.ndarray
     return (time.perf_counter() - t0) / n, idx
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--size", type=int, default=2048)
-    ap.add_argument("--baseline", type=int, default=1500, help="texels for the scipy baseline")
-    args = ap.parse_args()
+def timed(fn, repeat: int = 3):
+    """(best wall s, best CPU s, load average, last result) of ``repeat`` calls."""
+    walls, cpus, out = [], [], None
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus), os.getloadavg()[0], out
+
+
+def population_texture(model, size: int, noise: float, seed: int = 0):
+    """(frame 0, frame 1 with +50 % blood, truth dict) of a population texture (module docstring)."""
+    rng = np.random.default_rng(seed)
+    n = size * size
+    mel = rng.uniform(0.01, 0.3, n)
+    hb = rng.uniform(0.005, 0.1, n)
+    wd = rng.uniform(0.7, 1.0, n)
+    frames = []
+    for hb_k in (hb, 1.5 * hb):
+        px = model.render_lut(mel, hb_k, wd, rng.uniform(0.0, 0.2, n)).astype(np.float64)
+        if noise:
+            px *= 1.0 + noise * rng.standard_normal(px.shape)
+        frames.append(px.astype(np.float32).reshape(size, size, 6))
+    return frames[0], frames[1], {"melanin": mel, "hemoglobin": hb}
+
+
+def population_benchmark(model, size: int, baseline: int) -> dict:
+    out = {"size": size}
+    cores = os.cpu_count() or 2
+    for noise in (0.0, 0.005):
+        f0, f1, truth = population_texture(model, size, noise)
+        n = size * size
+        rec = {}
+        w, c, load, ref = timed(lambda: invert(f0, model, "six"))
+        rec["six"] = {"wall_mtexel_per_s": n / w / 1e6, "cpu_2core_mtexel_per_s": n / c * cores / 1e6, "load": load}
+        w, c, load, cur = timed(lambda: invert(f1, model, "temporal", reference=ref))
+        rec["temporal_plus50"] = {"wall_mtexel_per_s": n / w / 1e6, "cpu_2core_mtexel_per_s": n / c * cores / 1e6,
+                                  "load": load}
+        w, c, load, _ = timed(lambda: invert(f0, model, "temporal", reference=ref))
+        rec["temporal_unchanged"] = {"wall_mtexel_per_s": n / w / 1e6, "cpu_2core_mtexel_per_s": n / c * cores / 1e6,
+                                     "load": load}
+        hb = truth["hemoglobin"]
+        rec["six_median_rel_error"] = float(np.nanmedian(np.abs(ref.hemoglobin.ravel() - hb) / hb))
+        rec["temporal_median_rel_error"] = float(np.nanmedian(np.abs(cur.hemoglobin.ravel() - 1.5 * hb) / (1.5 * hb)))
+        c0, load = time.process_time(), os.getloadavg()[0]
+        per_texel, _ = scipy_baseline(f0.reshape(-1, 6), model, baseline)
+        rec["scipy_least_squares"] = {"seconds_per_texel": per_texel, "mtexel_per_s": 1e-6 / per_texel,
+                                      "cpu_seconds_per_texel": (time.process_time() - c0) / baseline,
+                                      "load": load, "texels_timed": baseline}
+        out[f"noise_{noise:g}"] = rec
+    return out
+
+
+def face_benchmark(args) -> dict:
+    """The virtual face at args.size² (neutral → six, three, temporal on the flushed frame)."""
     sample = make_sample(args.size, noise=0.005)
     model = sample.model
     prepare(model)
@@ -60,7 +126,7 @@ def main() -> None:
     frame = sample.frames["flushed"]
     n = ref_px.shape[0] * ref_px.shape[1]
     invert(ref_px[:4], model, "six")  # load the compiled kernels
-    results = {"texels": n}
+    results = {"texels": n, "load": os.getloadavg()[0]}
     t_six, ref = best_of(lambda: invert(ref_px, model, "six"))
     t_three, _ = best_of(lambda: invert(ref_px, model, "three"))
     t_temp, cur = best_of(lambda: invert(frame, model, "temporal", reference=ref))
@@ -81,6 +147,31 @@ def main() -> None:
         print(f"  {name:9s} {results[name]['seconds']:.3f} s  {results[name]['mtexel_per_s']:6.1f} Mtexel/s")
     print(f"  scipy least_squares per texel: {per_texel * 1e3:.2f} ms  ({1e-3 / per_texel:.2f} ktexel/s); "
           f"six mode is {results['speedup_six_vs_scipy']:,.0f}x faster")
+    return results
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--size", type=int, default=2048, help="side of the virtual-face texture (0: skip)")
+    ap.add_argument("--baseline", type=int, default=1500, help="texels for the scipy baseline")
+    ap.add_argument("--population", type=int, default=1024, help="side of the population textures (0: skip)")
+    args = ap.parse_args()
+    results = face_benchmark(args) if args.size else {}
+    if args.population:
+        from studio.core.primaries import SixPrimaryModel
+
+        pop_model = SixPrimaryModel.from_library()
+        prepare(pop_model)
+        pop = population_benchmark(pop_model, args.population, max(args.baseline // 5, 100))
+        results["population"] = pop
+        print(f"population textures {args.population}²: Mtexel/s wall (CPU×2 cores) [load]")
+        for key in ("noise_0", "noise_0.005"):
+            r = pop[key]
+            row = "  ".join(f"{m} {r[m]['wall_mtexel_per_s']:.2f} ({r[m]['cpu_2core_mtexel_per_s']:.2f}) [{r[m]['load']:.1f}]"
+                            for m in ("six", "temporal_plus50", "temporal_unchanged"))
+            b = r["scipy_least_squares"]
+            print(f"  {key:11s} {row}; scipy {b['seconds_per_texel'] * 1e3:.2f} ms/texel [{b['load']:.1f}]; "
+                  f"median rel. error six {r['six_median_rel_error']:.3f}, temporal {r['temporal_median_rel_error']:.3f}")
     save("inversion", results)
 
 

@@ -168,7 +168,8 @@ def _build_start_table(model: SixPrimaryModel, mode: int, size: int = 96, k_max:
     if empty.any():  # cells no node reaches: copy the nearest filled cell's list
         _, (ii, jj) = distance_transform_edt(empty, return_indices=True)
         cand = cand[ii, jj]
-    return _StartTable(mean, axes, lo, 1.0 / step, np.ascontiguousarray(cand))
+    # float32: half the cache footprint (295 kB) of a table read at random on population textures
+    return _StartTable(mean, axes, lo, 1.0 / step, np.ascontiguousarray(cand, dtype=np.float32))
 
 
 def _start_table(model: SixPrimaryModel, mode: int) -> _StartTable:

@@ -47,6 +47,14 @@ N_OUT = 9
 # uncertainty of the coordinate (or below the absolute tolerance): refining further changes the
 # estimate by less than its noise. Noise-free validation passes a small ``noise``.
 STEP_OF_SIGMA = 0.02
+# ... and once a step lowers the cost by less than STOP_DCOST·σ² (Δχ² = 0.01: the estimate moved
+# by ≈ 0.1σ), or a trial step shorter than √STOP_M2·σ (in the covariance metric) fails to lower it.
+# Without these two rules the bilinear surfaces' kinks between cells made Gauss-Newton zigzag on
+# ill-conditioned texels (dark skin, noise) up to the iteration cap, each failed step halved 8
+# times: 10.5 lookups per texel on population textures against 3.7 on the built-in face
+# (benchmarks/bench_inversion.py, the population textures).
+STOP_DCOST = 0.01
+STOP_M2 = 0.01
 
 # Temporal mode: most lookup cells the search may jump at once (see invert_temporal). 16 of the
 # 191 hemoglobin cells ≈ a +50 % blood change at typical skin; larger changes take a few jumps.
@@ -261,6 +269,7 @@ def _solve(pix, nch, mode, lut, u, v, iters, tol, noise, val, du, dv, res, bail_
         return False
     a, b, c_, gu, gv = _reduced_normal(pix, val, du, dv, nch, spec, wd, ws, s_ll, s_l)
     k2 = (STEP_OF_SIGMA * noise) ** 2
+    inv_n2 = 1.0 / (noise * noise)
     for _it in range(iters):
         # Gauss-Newton step (a tiny ridge keeps flat directions finite)
         ra = a * (1.0 + 1e-9) + 1e-18
@@ -279,6 +288,10 @@ def _solve(pix, nch, mode, lut, u, v, iters, tol, noise, val, du, dv, res, bail_
             su *= 0.25 / ln
             sv *= 0.25 / ln
         accepted = False
+        # the step's length² in the metric of the estimate's covariance, sᵀ(JᵀJ)s / σ²: a trial
+        # step this short that does not lower the cost (a kink of the bilinear surfaces between
+        # cells) means the optimum is within √STOP_M2 σ = 0.1σ of the current point
+        m2 = (a * su * su + 2.0 * b * su * sv + c_ * sv * sv) * inv_n2
         for _h in range(8):
             nu = min(max(u + su, 0.0), 1.0)
             nv = min(max(v + sv, 0.0), 1.0)
@@ -287,17 +300,23 @@ def _solve(pix, nch, mode, lut, u, v, iters, tol, noise, val, du, dv, res, bail_
             if ncost <= cost:
                 accepted = True
                 break
+            if m2 <= STOP_M2:
+                break
             su *= 0.5
             sv *= 0.5
+            m2 *= 0.25
         if not accepted:
             _lut_eval(lut, u, v, nch, val, du, dv)
             break
         moved = abs(nu - u) + abs(nv - v)
+        # a step that lowers the cost by less than STOP_DCOST·σ² changes nothing statistically
+        # (Δχ² ≪ 1, Press et al. 2007 §15.5.2): the optimum is within ≈ √STOP_DCOST σ
+        small = (cost - ncost) * inv_n2 <= STOP_DCOST
         u = nu
         v = nv
         wd, ws, cost, s_ll, s_l = nwd, nws, ncost, ns_ll, ns_l
         a, b, c_, gu, gv = _reduced_normal(pix, val, du, dv, nch, spec, wd, ws, s_ll, s_l)
-        if moved < tol:  # clamped at the range edge or backtracked to nothing
+        if moved < tol or small:  # clamped at the range edge, backtracked to nothing, or done
             break
     # covariance of (u, v): inverse of the reduced normal matrix
     det = a * c_ - b * b

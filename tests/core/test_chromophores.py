@@ -111,3 +111,22 @@ def test_progress_is_reported_and_can_cancel(pair_model):
 
     with pytest.raises(Cancelled):
         invert(px, pair_model, progress=cancel)
+
+
+def test_stopping_rule_keeps_the_scatter_on_ill_conditioned_skin(pair_model):
+    """Darker skin (melanin 0.15: σ(Ch)/Ch ≈ 35 %) is where Gauss-Newton stops on Δχ² < 0.01 or on a
+    failed step below 0.1σ rather than at the iteration cap: the estimates must still scatter as
+    the reported σ says, and their median stay within 0.2σ of the truth (it sits ≈ 0.1σ low, as it
+    did with the old rule: the nonlinearity's per-texel bias, which the joint ROI estimate removes)."""
+    k = 3000
+    mel, hb = np.full(k, 0.15), np.full(k, 0.04)
+    sigma = 0.0015
+    noisy = pair_model.render(mel, hb, 0.9, 0.1) + RNG.normal(0, sigma, (k, 6))
+    maps = invert(noisy, pair_model, "six", noise=sigma)
+    ok = maps.valid
+    spread = 1.4826 * np.median(np.abs(maps.hemoglobin[ok] - np.median(maps.hemoglobin[ok])))  # robust σ
+    reported = np.median(maps.uncertainty[ok])
+    print(f"\nσ(Ch): robust empirical {spread:.2e}, reported {reported:.2e}; "
+          f"median {np.median(maps.hemoglobin[ok]):.4f} vs 0.04")
+    assert 0.7 < spread / reported < 1.4
+    assert abs(np.median(maps.hemoglobin[ok]) - 0.04) < 0.2 * spread

@@ -23,7 +23,8 @@ import numpy as np
 from studio.calibration.result import CameraCalibration, Thresholds
 
 __all__ = ["ToneArrays", "ResidualArrays", "GradeHistogram", "PatchCells", "CameraPlots", "camera_plots",
-           "tone_arrays", "residual_arrays", "grade_histogram", "patch_cells", "normalised_residuals"]
+           "tone_arrays", "residual_arrays", "grade_histogram", "patch_cells", "normalised_residuals",
+           "normal_quantiles"]
 
 #: histogram of normalised residuals: −4σ … 4σ in 32 bins (values beyond go to the end bins)
 Z_EDGES = np.linspace(-4.0, 4.0, 33)
@@ -140,9 +141,14 @@ def residual_arrays(cal: CameraCalibration) -> ResidualArrays | None:
     n = len(z)
     # normal quantiles from the standard library: scipy.stats imported for them held the GUI
     # thread ≈ 0.7 s the first time a camera was shown
-    q = np.array([NormalDist().inv_cdf(k) for k in (np.arange(1, n + 1) - 0.5) / n])
+    q = normal_quantiles(n)
     return ResidualArrays(z, counts, x, n * width * np.exp(-x ** 2 / 2) / np.sqrt(2 * np.pi), q,
                           np.sort(z, axis=0), p.residual[used].mean(axis=0), p.residual[used].std(axis=0))
+
+
+def normal_quantiles(n: int) -> np.ndarray:
+    """(n,) standard normal quantiles at (k − ½)/n: the QQ plot's x axis (also the geometry review's)."""
+    return np.array([NormalDist().inv_cdf(k) for k in (np.arange(1, n + 1) - 0.5) / max(n, 1)])
 
 
 def _fmt(x: float, spec: str = ".2f") -> str:

@@ -47,6 +47,8 @@ PANELS: list[PanelSpec] = [
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+4", tab_with="inspector"),
     PanelSpec("viewer", "Stereo and mesh viewer", "studio.gui.viewer.panel:ViewerPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+5", tab_with="inspector"),
+    PanelSpec("georeview", "Geometry & sync review", "studio.gui.georeview.panel:GeoReviewPanel",
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+6", tab_with="inspector"),
 ]
 
 

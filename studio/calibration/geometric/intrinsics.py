@@ -38,7 +38,7 @@ from studio.calibration.errors import CalibrationInputError
 from studio.calibration.geometric.detect import MIN_CORNERS, BoardDetection, detect_corners, _detector
 
 __all__ = ["MODELS", "IntrinsicsResult", "TooFewViews", "calibrate_camera", "calibrate_detections",
-           "reprojection_rms", "choose_model", "MIN_VIEWS", "HELDOUT_TOLERANCE"]
+           "reprojection_rms", "choose_model", "outlier_limit", "MIN_VIEWS", "HELDOUT_TOLERANCE"]
 
 _ZERO_T = cv2.CALIB_ZERO_TANGENT_DIST
 #: distortion models, fewest terms first: name → (terms, OpenCV flags fixing the others at 0)
@@ -131,6 +131,15 @@ def reprojection_rms(det: BoardDetection, K: np.ndarray, dist: np.ndarray) -> fl
     return float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - det.image_points) ** 2, axis=1))))
 
 
+def outlier_limit(per_view_rms) -> tuple[float, float]:
+    """(limit, median) px: a view whose reprojection RMS exceeds ``max(3 × median, median + 5 σ_MAD,
+    0.5 px)`` is an outlier (module docstring, step 2) — the calibration's rule and the review's."""
+    per_view = np.asarray(per_view_rms, dtype=np.float64)
+    med = float(np.median(per_view))
+    mad = 1.4826 * float(np.median(np.abs(per_view - med)))
+    return max(3.0 * med, med + 5.0 * mad, OUTLIER_FLOOR_PX), med
+
+
 def _degenerate(d: BoardDetection) -> bool:
     c = d.object_points[:, :2] - d.object_points[:, :2].mean(axis=0)
     s = np.linalg.svd(c, compute_uv=False)
@@ -187,9 +196,7 @@ def calibrate_detections(detections: Sequence[BoardDetection], size: tuple[int, 
     K0 = _initial_K(views, size)
     for _ in range(2):   # outlier views: fit, reject, refit
         _, K, _, _, _, _, per_view = _fit(views, size, "k1k2p1p2", K0)
-        med = float(np.median(per_view))
-        mad = 1.4826 * float(np.median(np.abs(per_view - med)))
-        limit = max(3.0 * med, med + 5.0 * mad, OUTLIER_FLOOR_PX)
+        limit, med = outlier_limit(per_view)
         bad = [i for i, e in enumerate(per_view) if e > limit]
         if not bad:
             break

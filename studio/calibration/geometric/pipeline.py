@@ -204,12 +204,24 @@ def _geometry(cam: str, r: IntrinsicsResult, ex: ExtrinsicsResult, views: Sessio
                           provenance=prov)
 
 
+def _without(views: SessionViews, exclude: dict[str, list[str]]) -> SessionViews:
+    """A copy of ``views`` without the excluded views (the detections themselves are shared)."""
+    from dataclasses import replace
+
+    dets = {c: {v: d for v, d in per.items() if v not in set(exclude.get(c, []))}
+            for c, per in views.detections.items()}
+    return replace(views, detections=dets)
+
+
 def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | None = None,
                       options: GeometricOptions | None = None, *, save: bool = True, tones=None,
-                      views: SessionViews | None = None) -> GeometricRun:
+                      views: SessionViews | None = None,
+                      exclude: dict[str, list[str]] | None = None) -> GeometricRun:
     """Engine step: calibrate the geometry of ``cameras`` (default all) and store each (module
     docstring). ``tones`` overrides the frame reader's tone curves per camera (tests, benchmarks);
-    ``views`` reuses corners already detected."""
+    ``views`` reuses corners already detected; ``exclude`` camera → views the supervisor left out
+    (default: those stored by the review, :func:`.review_store.load_exclusions`) — they enter
+    neither the camera's intrinsics nor the rig solve, and are listed as rejected."""
     t0 = time.perf_counter()
     ctx = as_progress(ctx)
     session = session if isinstance(session, Session) else Session.open(session)
@@ -220,6 +232,13 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
     if unknown:
         raise CalibrationInputError(f"unknown cameras {unknown}; the rig has {', '.join(ids)}")
     views = views or detect_session(ctx.subrange(0.0, 0.7), session, tones=tones)
+    if exclude is None:
+        from studio.calibration.geometric.review_store import load_exclusions
+
+        exclude = load_exclusions(session)
+    exclude = {c: sorted(set(v)) for c, v in exclude.items() if v}
+    if exclude:
+        views = _without(views, exclude)
     errors: dict[str, str] = {}
     intr: dict[str, IntrinsicsResult] = {}
     for k, cam in enumerate(ids):
@@ -261,7 +280,10 @@ def calibrate_session(ctx, session: Session | str | Path, cameras: list[str] | N
     for cam in wanted:
         if cam in errors or ex is None or cam not in ex.R:
             continue
-        geometries[cam] = _geometry(cam, intr[cam], ex, views, pairs, options)
+        g = geometries[cam] = _geometry(cam, intr[cam], ex, views, pairs, options)
+        for v in exclude.get(cam, []):
+            g.views_rejected[v] = "excluded by the supervisor (review)"
+        g.provenance["excluded_views"] = list(exclude.get(cam, []))
     if save:
         for cam, g in geometries.items():
             save_camera_geometry(session, g, params={"camera": cam, "model": g.provenance["distortion_model"],

@@ -191,22 +191,29 @@ class CameraView(QWidget):
         self.camera: str | None = None
 
     def show_camera(self, camera: str, diag, plot, frame, verdict, excluded: set[str], checks: dict) -> None:
-        self.camera = camera
-        badges = " ".join(badge_html(f"{checks[k][0]}: {verdict.text(k)}", verdict.badges.get(k, "none"))
-                          for k in verdict.values)
-        cv = (f"cross-validation (halves of {len(diag.halves[0])} and {len(diag.halves[1])} views): "
-              f"RMS difference {diag.cv_rms:.3f} px") if diag.halves[0] else ""
-        notes = ("<br><i>" + "; ".join(diag.notes) + "</i>") if diag.notes else ""
-        self.summary.setText(
-            f"<b>{camera}</b> {badge_html(verdict.overall.upper(), verdict.overall)} — {len(diag.views)} views, "
-            f"{len(diag.points)} corners, RMS {diag.rms:.3f} px, bias x {diag.bias[0]:+.3f} y {diag.bias[1]:+.3f} px, "
-            f"σ x {diag.sigma[0]:.3f} y {diag.sigma[1]:.3f} px; {cv}<br>{badges}{notes}")
-        self.field.set_frame(frame)
-        self.histqq.set_plot(plot)
-        self.views.set_views(diag, excluded)
-        cov = np.where(diag.coverage > 0, diag.coverage, np.nan)
-        self.coverage.set_map(cov, diag.size, note=f"; {diag.coverage_share:.0%} of cells covered")
-        self.uncertainty.set_map(diag.uncertainty, diag.size)
-        self.cross.set_map(diag.cv_ratio, diag.size, vmax=max(5.0, float(np.nanmax(diag.cv_ratio)) if
-                                                              np.isfinite(diag.cv_ratio).any() else 5.0))
-        self.params.set_params(diag.params)
+        for part in self.parts(camera, diag, plot, frame, verdict, excluded, checks):
+            part()
+
+    def parts(self, camera: str, diag, plot, frame, verdict, excluded: set[str], checks: dict) -> list:
+        """Showing a camera as steps, one per turn of the event loop (the panel runs them)."""
+        def summary():
+            self.camera = camera
+            badges = " ".join(badge_html(f"{checks[k][0]}: {verdict.text(k)}", verdict.badges.get(k, "none"))
+                              for k in verdict.values)
+            cv = (f"cross-validation (halves of {len(diag.halves[0])} and {len(diag.halves[1])} views): "
+                  f"RMS difference {diag.cv_rms:.3f} px") if diag.halves[0] else ""
+            notes = ("<br><i>" + "; ".join(diag.notes) + "</i>") if diag.notes else ""
+            self.summary.setText(
+                f"<b>{camera}</b> {badge_html(verdict.overall.upper(), verdict.overall)} — {len(diag.views)} views, "
+                f"{len(diag.points)} corners, RMS {diag.rms:.3f} px, bias x {diag.bias[0]:+.3f} y {diag.bias[1]:+.3f} px,"
+                f" σ x {diag.sigma[0]:.3f} y {diag.sigma[1]:.3f} px; {cv}<br>{badges}{notes}")
+
+        def maps():
+            cov = np.where(diag.coverage > 0, diag.coverage, np.nan)
+            self.coverage.set_map(cov, diag.size, note=f"; {diag.coverage_share:.0%} of cells covered")
+            self.uncertainty.set_map(diag.uncertainty, diag.size)
+            top = float(np.nanmax(diag.cv_ratio)) if np.isfinite(diag.cv_ratio).any() else 5.0
+            self.cross.set_map(diag.cv_ratio, diag.size, vmax=max(3.0, top))
+
+        return [summary, lambda: self.field.set_frame(frame), lambda: self.histqq.set_plot(plot),
+                lambda: self.views.set_views(diag, excluded), maps, lambda: self.params.set_params(diag.params)]

@@ -23,6 +23,7 @@ class PairView(QWidget):
         self.hist.setLabel("bottom", "y_left − y_right after rectification (px)")
         self.bars = pg.BarGraphItem(x=[0], height=[0], width=0.01, brush="#5a8cff")
         self.hist.addItem(self.bars)
+        self.hist.getAxis("bottom").enableAutoSIPrefix(False)
         self.map = GridMap("|vertical disparity| RMS per cell, left image", " px", "inferno")
         row.addWidget(self.hist)
         row.addWidget(self.map)

@@ -34,6 +34,7 @@ class GeoReviewPanel(QWidget):
     decided = Signal()
     report_written = Signal(str)
     frame_shown = Signal()
+    shown = Signal()                   # a subject's views are filled
 
     def __init__(self, window, parent=None):
         super().__init__(parent)
@@ -45,6 +46,11 @@ class GeoReviewPanel(QWidget):
         self.subject: str | None = None
         self.built = False
         self._queue: list = []
+        self._scheduled = False
+        # standalone (tests, scripts) the panel is in front; in the main window it learns it
+        # from panel_visible
+        self._front = not hasattr(window, "docks")
+        self._unread: Path | None = None
         self._refresh_pending = False
         layout = QVBoxLayout(self)
         top = QHBoxLayout()
@@ -80,16 +86,28 @@ class GeoReviewPanel(QWidget):
     def _run_parts(self, parts) -> None:
         """Run callables one per turn of the event loop (after those queued before)."""
         self._queue.extend(parts)
-        if len(self._queue) == len(parts):
+        if not self._scheduled and self._queue:
+            self._scheduled = True
             QTimer.singleShot(0, self, self._next_part)
 
     def _next_part(self) -> None:
+        self._scheduled = False
         if not self._queue:
             return
         part = self._queue.pop(0)
-        part()
-        if self._queue:
-            QTimer.singleShot(0, self, self._next_part)
+        try:
+            part()
+        except Exception:   # noqa: BLE001 — shown, and the parts after it still run
+            import sys
+            import traceback
+
+            traceback.print_exc()
+            self.message.setText(f"<span style='color:{BADGE_COLOURS['fail']}'>could not show a part of the "
+                                 f"review: {sys.exc_info()[1]}</span>")
+        finally:
+            if self._queue and not self._scheduled:
+                self._scheduled = True
+                QTimer.singleShot(0, self, self._next_part)
 
     def _build_parts(self):
         def left():
@@ -153,8 +171,14 @@ class GeoReviewPanel(QWidget):
             self._run_parts(self._build_parts())
 
     def panel_visible(self, on: bool) -> None:
+        """The main window says when the panel's tab comes to the front: a session opened while
+        it was behind is read only now (its corner detection is seconds of an engine worker that
+        the other panels' jobs would otherwise wait for)."""
+        self._front = on
         if on:
             self._ensure_built()
+            if self._unread is not None:
+                self.open_session(self._unread)
 
     # -- engine jobs ---------------------------------------------------------------------------------
     def _job(self, fn, *args, name: str, on_done, on_fail=None):
@@ -194,6 +218,11 @@ class GeoReviewPanel(QWidget):
         from studio.app.geo_review_steps import load_geometry_review
 
         self.root = Path(path)
+        if not self._front:
+            self._unread = self.root
+            self.title.setText(f"Geometry & sync review — {self.root.name} (read when this panel is shown)")
+            return
+        self._unread = None
         self._ensure_built()
         self.title.setText(f"Geometry & sync review — reading {self.root.name}…")
         self._job(load_geometry_review, self.root, name=f"review geometry of {self.root.name}",
@@ -282,15 +311,18 @@ class GeoReviewPanel(QWidget):
             return
         self.review_box.show_review(s, m.decision(s))
         if s in r.diagnostics:
-            self.camera_view.show_camera(s, r.diagnostics[s], r.residual_plots[s], r.frames.get(s), m.cameras[s],
-                                         m.wanted.get(s, set()), GEO_CHECKS)
             self.tabs.setCurrentWidget(self.camera_view)
+            self._run_parts(self.camera_view.parts(s, r.diagnostics[s], r.residual_plots[s], r.frames.get(s),
+                                                   m.cameras[s], m.wanted.get(s, set()), GEO_CHECKS)
+                            + [self.shown.emit])
         elif s in r.pairs:
             self.pair_view.show_pair(r.pairs[s], m.pairs[s], GEO_CHECKS)
             self.tabs.setCurrentWidget(self.pair_view)
+            self._run_parts([self.shown.emit])
         elif s == SYNC_SUBJECT:
             self.sync_view.set_sync(r.sync, m.sync)
             self.tabs.setCurrentWidget(self.sync_view)
+            self._run_parts([self.shown.emit])
 
     def _tab_changed(self, index: int) -> None:
         if self.tabs.tabText(index) == "Rig 3-D":

@@ -133,8 +133,8 @@ def report_parts(panel, path: Path) -> list:
         return lambda: grabs.setdefault(section, {}).__setitem__(caption, grab_rgb(widget, PLOT))
 
     for cam in r.diagnostics:
-        parts.append(lambda c=cam: cv.show_camera(c, r.diagnostics[c], r.residual_plots[c], r.frames.get(c),
-                                                  model.cameras[c], model.wanted.get(c, set()), GEO_CHECKS))
+        parts += cv.parts(cam, r.diagnostics[cam], r.residual_plots[cam], r.frames.get(cam), model.cameras[cam],
+                          model.wanted.get(cam, set()), GEO_CHECKS)
         parts += [grab(cam, "Residual vectors on a board frame", cv.field), grab(cam, "Residual histogram and QQ", cv.histqq),
                   grab(cam, "Per-view RMS (red: outlier, grey: excluded)", cv.views.plot),
                   grab(cam, "Coverage of detected corners", cv.coverage),

@@ -15,6 +15,9 @@ class RigView(QWidget):
         self.layout_ = QVBoxLayout(self)
         self.layout_.setContentsMargins(0, 0, 0, 0)
         self.caption = QLabel("The rig: camera frustums, board poses (blue), the face's place (pink).")
+        self.caption.setWordWrap(True)
+        self.caption.setSizePolicy(self.caption.sizePolicy().horizontalPolicy(),
+                                   self.caption.sizePolicy().Policy.Maximum)
         self.layout_.addWidget(self.caption)
         self.scene = None
         self.rig = None
@@ -50,11 +53,11 @@ class RigView(QWidget):
             s.actors["face"] = s.plotter.add_mesh(pv.Sphere(radius=60.0, center=rig["face"]), color="#ff6fb5",
                                                   opacity=0.6, name="face", render=False, pickable=False,
                                                   reset_camera=False)
-        s.plotter.reset_camera()
-        s.plotter.camera.azimuth = 180
-        s.plotter.camera.elevation = -25
-        s.plotter.camera.up = (0, -1, 0)
-        s.plotter.reset_camera()
+        # seen from above and behind the cameras, looking toward the face (rig axes: y down, z forward)
+        centres = np.array([f[0] for f in rig["frustums"].values()]) if rig["frustums"] else np.zeros((1, 3))
+        face = rig["face"] if np.all(np.isfinite(rig["face"])) else centres.mean(axis=0) + [0, 0, 700]
+        focal = 0.5 * (centres.mean(axis=0) + face)
+        s.plotter.camera_position = [tuple(focal + np.array([350.0, -900.0, -1100.0])), tuple(focal), (0, -1, 0)]
         s.render()
         n = len(rig["frustums"])
         self.caption.setText(f"The rig: {n} camera frustums (orange: filtered), {len(boards)} board poses (blue), "

@@ -83,7 +83,9 @@ class SyncView(QWidget):
         self.purity_curve = self.rows_plot.plot(pen=pg.mkPen("#4dd2ff", width=2))
         fl.addWidget(pics, 1)
         split.addWidget(frame)
-        split.setSizes([300, 160, 320])
+        plots.ci.layout.setRowStretchFactor(0, 3)
+        plots.ci.layout.setRowStretchFactor(1, 2)
+        split.setSizes([330, 150, 300])
         layout.addWidget(split, 1)
         self.sync: dict = {}
         self.verdicts: dict = {}

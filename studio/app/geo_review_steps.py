@@ -157,6 +157,14 @@ def _diagnose(ctx, out: GeoReview, cameras=None) -> None:
 
 
 def _frames(ctx, out: GeoReview, cameras=None) -> None:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # the reader's tone-curve warnings: the sync and calibration reported them
+        _read_frames(ctx, out, cameras)
+
+
+def _read_frames(ctx, out: GeoReview, cameras=None) -> None:
     from studio.sync.errors import SyncError
     from studio.sync.reader import FlashReader
 
@@ -230,9 +238,7 @@ def load_geometry_review(ctx, path: str | Path) -> GeoReview:
         except CalibrationInputError as exc:
             notes.append(f"board corners not available: {exc}")
     _diagnose(ctx, out)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        _frames(ctx, out)
+    _frames(ctx, out)
     ctx.progress(1.0, f"{len(geometries)} camera(s), {len(out.pairs)} pair(s), {len(out.sync)} recording(s)")
     return out
 
@@ -276,7 +282,9 @@ def resolve_geometry(ctx, review: GeoReview, exclusions: dict[str, list[str]]) -
 def save_decision(ctx, root: Path, subject: str, status: str, reviewer: str, note: str, fit: str) -> dict:
     from studio.calibration.geometric import review_store
 
-    ctx.progress(0.5, f"recording the review of {subject}")
+    from studio.engine.progress import as_progress
+
+    as_progress(ctx).progress(0.5, f"recording the review of {subject}")
     review_store.set_decision(root, subject, status, reviewer, note, fit)
     return review_store.load_state(root)
 
@@ -284,7 +292,9 @@ def save_decision(ctx, root: Path, subject: str, status: str, reviewer: str, not
 def save_geo_thresholds(ctx, root: Path, thresholds):
     from studio.calibration.geometric import review_store
 
-    ctx.progress(0.5, "saving thresholds")
+    from studio.engine.progress import as_progress
+
+    as_progress(ctx).progress(0.5, "saving thresholds")
     return review_store.save_thresholds(root, thresholds)
 
 
@@ -294,7 +304,9 @@ def assembled_frame(ctx, root: Path, recording: str, flash: int, camera: str) ->
 
     from studio.sync.reader import FlashReader
 
-    ctx.progress(0.2, f"{recording}: assembling flash {flash} of {camera}")
+    from studio.engine.progress import as_progress
+
+    as_progress(ctx).progress(0.2, f"{recording}: assembling flash {flash} of {camera}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with FlashReader(root) as reader:

@@ -15,7 +15,7 @@ import pytest
 from studio.app.geo_review import SYNC_SUBJECT, GeoReviewModel
 from studio.app.geo_review_steps import load_geometry_review, resolve_geometry, save_decision
 from studio.calibration.geometric import review_store
-from studio.calibration.geometric.diagnostics import projection_difference
+from studio.calibration.geometric.diagnostics import projection_difference, view_key
 from studio.calibration.geometric.review import GeometryThresholds, camera_verdict
 from studio.calibration.geometric.store import load_camera_geometry, load_rig_geometry
 
@@ -41,7 +41,7 @@ def test_every_camera_pair_and_recording_is_diagnosed_from_the_sessions_corners(
     stored = load_rig_geometry(review.root)
     for cam, d in review.diagnostics.items():
         g = stored[cam]
-        assert d.views == sorted(g.views_used)
+        assert d.views == sorted(g.views_used, key=view_key)
         # the residuals are the corners' own: their RMS is the stored fit's, near enough (PnP per view
         # with the rig's intrinsics vs the joint adjustment's board poses)
         assert 0.5 * g.rms_px < d.rms < 1.5 * g.rms_px
@@ -139,7 +139,7 @@ def test_excluding_views_re_solves_the_rig_and_persists(review, tmp_path):
     assert all(after.views_rejected[v] == "excluded by the supervisor (review)" for v in out)
     assert after.provenance["excluded_views"] == sorted(out)
     assert not np.allclose(after.K, before.K) and after.rms_px != before.rms_px
-    assert model.review.diagnostics["cam1"].views == sorted(after.views_used) and not model.pending()
+    assert model.review.diagnostics["cam1"].views == sorted(after.views_used, key=view_key) and not model.pending()
     assert review_store.load_exclusions(r.root) == {"cam1": sorted(out)}
     assert any(a.name == "geometric-review" for a in r.session.reload().artifacts)
     # the pipeline's own run keeps them out too (one rule: the stored exclusions)

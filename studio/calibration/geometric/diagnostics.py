@@ -42,7 +42,7 @@ from studio.calibration.geometric.store import CameraGeometry
 
 __all__ = ["GRID_COLS", "GRID_ROWS", "CV_DEPTH_MM", "CameraDiagnostics", "PairDiagnostics", "camera_diagnostics",
            "pair_diagnostics", "view_residuals", "intrinsics_covariance", "projection_sigma",
-           "projection_difference", "split_halves"]
+           "projection_difference", "split_halves", "view_key"]
 
 #: the image grid of coverage, uncertainty and cross-validation maps (mrcal's regional bins: 20 × 14)
 GRID_COLS, GRID_ROWS = 20, 14
@@ -164,9 +164,15 @@ def projection_difference(size, K_a, d_a, K_b, d_b, cols: int = GRID_COLS, rows:
     return np.linalg.norm(e, axis=1).reshape(rows, cols)
 
 
+def view_key(view: str) -> tuple[str, int]:
+    """Sort key of a view name ``recording:flash``: by recording, then flash number (time order)."""
+    rec, _, flash = view.rpartition(":")
+    return (rec, int(flash)) if flash.isdigit() else (view, -1)
+
+
 def split_halves(views: list[str]) -> tuple[list[str], list[str]]:
     """Two disjoint halves of a camera's views, alternating in time (each spans the whole sweep)."""
-    views = sorted(views)
+    views = sorted(views, key=view_key)
     return views[0::2], views[1::2]
 
 
@@ -174,7 +180,7 @@ def split_halves(views: list[str]) -> tuple[list[str], list[str]]:
 class CameraDiagnostics:
     """One camera's review figures (module docstring; px unless named).
 
-    ``views`` used view names (sorted), ``view_rms`` (V,) and ``view_outlier`` (V,) bool by the
+    ``views`` used view names (in time order, :func:`view_key`), ``view_rms`` (V,) and ``view_outlier`` (V,) bool by the
     calibration's own rule (``outlier_limit_px``); ``excluded`` views the supervisor left out;
     ``points`` (N, 2) and ``residuals`` (N, 2) of every corner of the used views, ``point_view``
     (N,) the view index; ``rms``, ``bias`` (2,) mean and ``sigma`` (2,) per axis; ``coverage`` (rows, cols)
@@ -261,7 +267,7 @@ def camera_diagnostics(geo: CameraGeometry, detections: dict[str, BoardDetection
     """The review figures of one camera (see :class:`CameraDiagnostics`); ``detections`` view →
     corners (every board view of the camera; only the geometry's used views enter)."""
     notes: list[str] = []
-    names = sorted(v for v in geo.views_used if v in detections and detections[v].n >= MIN_CORNERS)
+    names = sorted((v for v in geo.views_used if v in detections and detections[v].n >= MIN_CORNERS), key=view_key)
     if len(geo.views_used) > len(names):
         notes.append(f"{len(geo.views_used) - len(names)} used view(s) have no corners in this session's footage")
     K, dist = geo.K, geo.dist

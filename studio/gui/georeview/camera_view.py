@@ -83,6 +83,7 @@ class ViewsPlot(QWidget):
         self.plot = pg.PlotWidget(background=BACKGROUND, title="Per-view reprojection RMS (px)")
         self.plot.setLabel("bottom", "view (in time order)")
         self.plot.setLabel("left", "RMS (px)")
+        self.plot.getAxis("left").enableAutoSIPrefix(False)
         self.bars = pg.BarGraphItem(x=[0], height=[0], width=0.8)
         self.plot.addItem(self.bars)
         self.limit = pg.InfiniteLine(angle=0, pen=pg.mkPen("#d64541", style=Qt.PenStyle.DashLine))
@@ -103,7 +104,14 @@ class ViewsPlot(QWidget):
         colours = [BADGE_COLOURS["fail"] if diag.view_outlier[i] else "#5a8cff" for i in range(n)]
         colours = [EXCLUDED if v in excluded else c for v, c in zip(diag.views, colours)]
         self.bars.setOpts(x=np.arange(n), height=diag.view_rms, width=0.8, brushes=colours, pens=colours)
-        self.limit.setValue(diag.outlier_limit_px if np.isfinite(diag.outlier_limit_px) else 0)
+        limit = diag.outlier_limit_px if np.isfinite(diag.outlier_limit_px) else 0.0
+        self.limit.setValue(limit)
+        top = float(diag.view_rms.max()) * 1.25 if n else 1.0
+        self.plot.setYRange(0, max(top, 1e-3), padding=0)
+        self.plot.setXRange(-0.6, max(n - 0.4, 0.4), padding=0)
+        where = "red dashes" if limit <= top else "above the plot"
+        self.plot.setTitle(f"Per-view reprojection RMS (px) — outlier above {limit:.2f} px ({where}); "
+                           f"{int(diag.view_outlier.sum())} outlier(s), {len(excluded)} excluded (grey)")
         self._filling = True
         self.table.setRowCount(len(self.views))
         for i, v in enumerate(self.views):

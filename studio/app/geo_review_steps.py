@@ -138,10 +138,8 @@ def _board_frame(reader, cam: str, diag, det_by_view) -> BoardFrame | None:
 def _diagnose(ctx, out: GeoReview, cameras=None) -> None:
     """(Re)compute the diagnostics of ``cameras`` (default all) and every pair."""
     from studio.calibration.geometric.diagnostics import camera_diagnostics, pair_diagnostics
-    from studio.calibration.geometric.review_store import load_exclusions
-
     dets = out.views.detections if out.views is not None else {}
-    excluded = load_exclusions(out.session)
+    excluded = out.state.get("excluded", {})   # the review file as read (a damaged one: none)
     cams = [c for c in (cameras or list(out.geometries)) if c in out.geometries]
     for k, cam in enumerate(cams):
         ctx.progress(0.6 + 0.25 * k / max(len(cams), 1), f"{cam}: residuals, coverage, cross-validation")

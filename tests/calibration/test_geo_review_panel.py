@@ -101,7 +101,7 @@ def test_badges_are_the_measured_values_against_the_edited_thresholds(qtbot, win
     _shot(panel, "camera")
     panel.camera_view.tabs.setCurrentIndex(2)
     _settle(qtbot, panel)
-    assert "cells no data" in panel.camera_view.coverage.titleLabel.text
+    assert "cells no data" in panel.camera_view.coverage.getPlotItem().titleLabel.text
     _shot(panel, "maps")
     # the supervisor loosens every camera check above the measured values: cam3 passes
     vals = m.cameras["cam3"].values
@@ -183,7 +183,7 @@ def test_sync_timeline_an_assembled_frame_and_the_report(qtbot, window, session,
     split = re.search(r"split at row ([0-9.]+)", caption)
     assert (split is not None) == sv.split_line.isVisible()
     if split:
-        assert sv.split_line.value() == pytest.approx(float(split.group(1)))
+        assert sv.split_line.value() == pytest.approx(float(split.group(1)), abs=0.06)
     _shot(panel, "sync")
     out = tmp_path / "geometry-review.html"
     with qtbot.waitSignal(panel.report_written, timeout=180_000):

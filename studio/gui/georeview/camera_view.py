@@ -167,7 +167,7 @@ class CameraView(QWidget):
 
     toggled = Signal(str, list, bool)       # camera, views, exclude
 
-    def __init__(self, parent=None):
+    def __init__(self, parent=None, deferred: bool = False):
         super().__init__(parent)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -175,28 +175,50 @@ class CameraView(QWidget):
         layout.addWidget(self.summary)
         self.tabs = QTabWidget()
         layout.addWidget(self.tabs, 1)
-        res = QSplitter(Qt.Orientation.Horizontal)
-        self.field = ResidualField()
-        self.histqq = HistQQ()
-        res.addWidget(self.field)
-        res.addWidget(self.histqq)
-        res.setSizes([600, 500])
-        self.tabs.addTab(res, "Residuals")
-        self.views = ViewsPlot()
-        self.views.toggled.connect(lambda views, ex: self.toggled.emit(self.camera or "", views, ex))
-        self.tabs.addTab(self.views, "Views")
-        maps = QWidget()
-        ml = QHBoxLayout(maps)
-        ml.setContentsMargins(0, 0, 0, 0)
-        self.coverage = GridMap("Coverage (corners / cell)", "", "viridis")
-        self.uncertainty = GridMap("Projection σ (px)", " px", "inferno")
-        self.cross = GridMap("Cross-validation |Δ| / σ", "×", "magma")
-        for m in (self.coverage, self.uncertainty, self.cross):
-            ml.addWidget(m)
-        self.tabs.addTab(maps, "Maps")
-        self.params = ParamsTable()
-        self.tabs.addTab(self.params, "Parameters ±σ")
         self.camera: str | None = None
+        #: the children, one per step (each pyqtgraph view costs 20-60 ms of GUI thread to make)
+        self.build = self._build_parts()
+        if not deferred:
+            for part in self.build:
+                part()
+            self.build = []
+
+    def _build_parts(self) -> list:
+        def residuals():
+            self._res = QSplitter(Qt.Orientation.Horizontal)
+            self.field = ResidualField()
+            self._res.addWidget(self.field)
+            self.tabs.addTab(self._res, "Residuals")
+
+        def histqq():
+            self.histqq = HistQQ()
+            self._res.addWidget(self.histqq)
+            self._res.setSizes([600, 500])
+
+        def views():
+            self.views = ViewsPlot()
+            self.views.toggled.connect(lambda views, ex: self.toggled.emit(self.camera or "", views, ex))
+            self.tabs.addTab(self.views, "Views")
+
+        def maps_tab():
+            self._maps = QWidget()
+            self._maps_layout = QHBoxLayout(self._maps)
+            self._maps_layout.setContentsMargins(0, 0, 0, 0)
+            self.tabs.addTab(self._maps, "Maps")
+
+        def grid(name, *args):
+            def make():
+                setattr(self, name, GridMap(*args))
+                self._maps_layout.addWidget(getattr(self, name))
+            return make
+
+        def params():
+            self.params = ParamsTable()
+            self.tabs.addTab(self.params, "Parameters ±σ")
+
+        return [residuals, histqq, views, maps_tab, grid("coverage", "Coverage (corners / cell)", "", "viridis"),
+                grid("uncertainty", "Projection σ (px)", " px", "inferno"),
+                grid("cross", "Cross-validation |Δ| / σ", "×", "magma"), params]
 
     def show_camera(self, camera: str, diag, plot, frame, verdict, excluded: set[str], checks: dict) -> None:
         for part in self.parts(camera, diag, plot, frame, verdict, excluded, checks):

@@ -135,9 +135,10 @@ class GeoReviewPanel(QWidget):
         def camera():
             from studio.gui.georeview.camera_view import CameraView
 
-            self.camera_view = CameraView()
+            self.camera_view = CameraView(deferred=True)
             self.camera_view.toggled.connect(self.toggle_views)
             self.tabs.addTab(self.camera_view, "Camera")
+            self._queue[0:0] = self.camera_view.build   # its children next, one per turn
 
         def pair():
             from studio.gui.georeview.pair_view import PairView

@@ -89,6 +89,7 @@ class SyncView(QWidget):
         layout.addWidget(split, 1)
         self.sync: dict = {}
         self.verdicts: dict = {}
+        self._items: list = []
 
     def set_sync(self, sync: dict, verdicts: dict) -> None:
         self.sync, self.verdicts = sync, verdicts
@@ -101,28 +102,37 @@ class SyncView(QWidget):
             self.recording.setCurrentText(current)
         self._show_recording(self.recording.currentText())
 
+    def _row_items(self, i: int, n: int):
+        """The plot items of timeline row ``i`` (made once and reused: making a pyqtgraph item is
+        the expensive part of showing a recording)."""
+        while len(self._items) <= i:
+            k = len(self._items)
+            self._items.append((
+                self.timeline.plot([], [], pen=None, symbol="t", symbolSize=7, symbolBrush=LOGGED, symbolPen=None),
+                self.timeline.plot([], [], pen=None, symbol="o", symbolSize=7, symbolBrush=FOUND, symbolPen=None),
+                self.timeline.plot([], [], pen=None, symbol="x", symbolSize=12, symbolBrush=MISSED,
+                                   symbolPen=pg.mkPen(MISSED, width=2)),
+                self.residuals.plot([], [], pen=None, symbol="o", symbolSize=5, symbolBrush=pg.intColor(k, 8),
+                                    symbolPen=None)))
+        return self._items[i]
+
     def _show_recording(self, rec: str) -> None:
-        self.timeline.clear()
-        self.residuals.clear()
         cams = self.sync.get(rec, {})
         names = sorted(cams)
         self.table.setRowCount(len(names))
+        for items in self._items[len(names):]:
+            for item in items:
+                item.setData([], [])
         for i, cam in enumerate(names):
             t = cams[cam]
+            logged, found, missed, resid = self._row_items(i, len(names))
             flash = t.label >= 0
-            y = np.full(int(flash.sum()), float(i))
-            self.timeline.plot(t.time_s[flash], y + 0.18, pen=None, symbol="t", symbolSize=7, symbolBrush=LOGGED,
-                               symbolPen=None)
+            logged.setData(t.time_s[flash], np.full(int(flash.sum()), i + 0.18))
             ok = flash & t.found
-            self.timeline.plot(t.time_s[ok], np.full(int(ok.sum()), float(i)) - 0.12, pen=None, symbol="o",
-                               symbolSize=7, symbolBrush=FOUND, symbolPen=None)
+            found.setData(t.time_s[ok], np.full(int(ok.sum()), i - 0.12))
             gone = np.isin(t.label, t.missed) & flash
-            if gone.any():
-                self.timeline.plot(t.time_s[gone], np.full(int(gone.sum()), float(i)), pen=None, symbol="x",
-                                   symbolSize=12, symbolBrush=MISSED, symbolPen=pg.mkPen(MISSED, width=2))
-            if t.edge_residual_us.size:
-                self.residuals.plot(t.edge_time_s, t.edge_residual_us, pen=None, symbol="o", symbolSize=5,
-                                    symbolBrush=pg.intColor(i, len(names)), symbolPen=None, name=cam)
+            missed.setData(t.time_s[gone], np.full(int(gone.sum()), float(i)))
+            resid.setData(t.edge_time_s, t.edge_residual_us)
             v = self.verdicts.get(f"{rec}/{cam}")
             cells = (cam, t.status, f"{t.offset_ms:.3f}", f"{t.period_s:.7f}", f"{t.drift_ppm:+.1f}",
                      f"{t.readout_ms:.2f}", f"{t.edge_rms_us:.1f}",
@@ -135,6 +145,7 @@ class SyncView(QWidget):
                     item.setBackground(pg.mkColor(BADGE_COLOURS.get(v.overall, BADGE_COLOURS["none"])))
                 self.table.setItem(i, col, item)
         self.timeline.getAxis("left").setTicks([[(i, c) for i, c in enumerate(names)]])
+        self.timeline.setYRange(-0.6, len(names) - 0.4, padding=0)
         self.table.resizeColumnsToContents()
         self.camera.clear()
         self.camera.addItems(names)

@@ -20,6 +20,8 @@ from studio.calibration.geometric.review import GeometryThresholds, camera_verdi
 from studio.calibration.geometric.store import load_camera_geometry, load_rig_geometry
 
 CAMERAS = tuple(f"cam{i}" for i in range(1, 9))
+# the first test may build the shared shoot and its calibration (≈ 4 min on a loaded machine)
+pytestmark = pytest.mark.timeout(900)
 
 
 @pytest.fixture(scope="module")

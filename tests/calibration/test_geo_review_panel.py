@@ -20,7 +20,9 @@ from studio.calibration.geometric import review_store
 from studio.calibration.geometric.review import GEO_CHECKS
 from studio.calibration.geometric.store import load_camera_geometry
 
-pytestmark = pytest.mark.gui
+# the first test here may build the shared virtual shoot and its calibration (conftest: ≈ 4 min on a
+# loaded machine) before its own work: more than the suite's 300 s per test
+pytestmark = [pytest.mark.gui, pytest.mark.timeout(900)]
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 SHOTS = bool(os.environ.get("STUDIO_SCREENSHOTS"))
 

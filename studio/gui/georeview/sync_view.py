@@ -83,8 +83,7 @@ class SyncView(QWidget):
         self.purity_curve = self.rows_plot.plot(pen=pg.mkPen("#4dd2ff", width=2))
         fl.addWidget(pics, 1)
         split.addWidget(frame)
-        plots.ci.layout.setRowStretchFactor(0, 3)
-        plots.ci.layout.setRowStretchFactor(1, 2)
+        self.residuals.setMaximumHeight(120)   # the timeline's rows get the height
         split.setSizes([330, 150, 300])
         layout.addWidget(split, 1)
         self.sync: dict = {}
@@ -140,6 +139,7 @@ class SyncView(QWidget):
                      "; ".join(t.warnings) or "—")
             for col, text in enumerate(cells):
                 item = QTableWidgetItem(text)
+                item.setToolTip(text)
                 item.setFlags(item.flags() & ~Qt.ItemFlag.ItemIsEditable)
                 if col == 8 and v is not None:
                     item.setBackground(pg.mkColor(BADGE_COLOURS.get(v.overall, BADGE_COLOURS["none"])))
@@ -147,6 +147,9 @@ class SyncView(QWidget):
         self.timeline.getAxis("left").setTicks([[(i, c) for i, c in enumerate(names)]])
         self.timeline.setYRange(-0.6, len(names) - 0.4, padding=0)
         self.table.resizeColumnsToContents()
+        # the warnings column would widen the panel past a 1366-px screen: cut it, the tooltip
+        # and the report hold the whole text
+        self.table.setColumnWidth(len(COLUMNS) - 1, min(self.table.columnWidth(len(COLUMNS) - 1), 320))
         self.camera.clear()
         self.camera.addItems(names)
         n = max((cams[c].flashes_logged for c in names), default=1)

@@ -64,6 +64,7 @@ class SyncView(QWidget):
         self.show_button.clicked.connect(self._request)
         ctl.addWidget(self.show_button)
         self.frame_caption = QLabel("—")
+        self.frame_caption.setWordWrap(True)   # a long caption must not widen the panel
         ctl.addWidget(self.frame_caption, 1)
         fl.addLayout(ctl)
         pics = pg.GraphicsLayoutWidget()
@@ -84,7 +85,7 @@ class SyncView(QWidget):
         fl.addWidget(pics, 1)
         split.addWidget(frame)
         self.residuals.setMaximumHeight(120)   # the timeline's rows get the height
-        split.setSizes([330, 150, 300])
+        split.setSizes([420, 120, 240])
         layout.addWidget(split, 1)
         self.sync: dict = {}
         self.verdicts: dict = {}

@@ -49,6 +49,8 @@ PANELS: list[PanelSpec] = [
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+5", tab_with="inspector"),
     PanelSpec("takes", "Take inspector", "studio.gui.inspector.take_panel:TakeInspectorPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+6", tab_with="inspector"),
+    PanelSpec("georeview", "Geometry & sync review", "studio.gui.georeview.panel:GeoReviewPanel",
+              Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+7", tab_with="inspector"),
 ]
 
 

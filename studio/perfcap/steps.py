@@ -29,6 +29,7 @@ import numpy as np
 
 from studio.perfcap.artifacts import (FOLDER, MAPS_KIND, MESH_KIND, REFERENCE_KIND, SUMMARY_KIND, TEXTURES_KIND,
                                       USD_KIND, flash_dir, reference_path)
+from studio.perfcap.flow import FlowParams
 from studio.perfcap.track import TrackParams
 from studio.perfcap.texture import TextureParams
 from studio.session.atomic import write_json_atomic
@@ -43,9 +44,11 @@ class PerfcapParams:
     reference_take: str = "neutral"
     atlas_size: int = 512
     hole_radius_mm: float = 12.0
-    min_matched: float = 0.5          # share of vertices that must find the flash's surface
+    min_matched: float = 0.5          # share of vertices that must be tracked (flow) / find the surface (normal)
+    tracker: str = "flow"             # "flow": optical flow + anchors (studio.perfcap.flow); "normal": projection
     noise: float = 0.01               # per-channel pixel noise σ for the maps' uncertainty (decoded camcorder frames)
     track: TrackParams = field(default_factory=TrackParams)
+    flow: FlowParams = field(default_factory=FlowParams)
     texture: TextureParams = field(default_factory=TextureParams)
 
     def to_dict(self) -> dict:
@@ -126,10 +129,31 @@ class _Context:
                 problems.append(str(exc))
         return out
 
-    def textures(self, take: str, flash: int, vertices: np.ndarray, problems: list[str]):
+    def textures(self, take: str, flash: int, vertices: np.ndarray, problems: list[str],
+                 images: dict[str, np.ndarray] | None = None):
         from studio.perfcap.texture import texture_flash
 
-        return texture_flash(self.sampler, vertices, self.cameras, self.images(take, flash, problems), self.p.texture)
+        if images is None:
+            images = self.images(take, flash, problems)
+        return texture_flash(self.sampler, vertices, self.cameras, images, self.p.texture)
+
+    def tracker(self):
+        """The configured tracker, with the reference flash's frames for the flow's anchors."""
+        if self.p.tracker == "normal":
+            from studio.perfcap.track import Tracker
+
+            return Tracker(self.ref.n_vertices, self.ref.faces, self.p.track)
+        if self.p.tracker != "flow":
+            raise ValueError(f"unknown tracker {self.p.tracker!r}; one of: flow, normal")
+        from studio.perfcap.flow import FlowTracker
+
+        problems: list[str] = []
+        ref_images = self.images(self.ref.take, self.ref.flash, problems)
+        if not ref_images:
+            raise ValueError(f"the reference flash ({self.ref.take} flash {self.ref.flash}) has no readable frame: "
+                             + "; ".join(problems[:3]))
+        self.problems.extend(f"reference frames: {pr}" for pr in problems)
+        return FlowTracker(self.ref.faces, self.cameras, self.ref.vertices, ref_images, self.p.flow)
 
     def reference_maps(self, ctx) -> dict[str, np.ndarray]:
         """Melanin (six mode) and hemoglobin (temporal, melanin held) of the reference flash."""
@@ -167,7 +191,6 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
     from studio.engine.progress import as_progress
     from studio.perfcap.export import display_png, write_obj, write_usd
     from studio.perfcap.maps import delta_maps, invert_textures
-    from studio.perfcap.track import Tracker
     from studio.reconstruct.ply import PlyError, read_flash_ply
     from studio.session import Artifact, Session
 
@@ -184,10 +207,12 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
     try:
         ref_maps = c.reference_maps(ctx.subrange(0.05, 0.1))
         setup_seconds = time.perf_counter() - t0   # the reference mesh and maps when made in this run
-        tracker = Tracker(c.ref.n_vertices, c.ref.faces, p.track)
+        tracker = c.tracker()
+        flow = p.tracker == "flow"
         flashes = sorted(meshes)
         frames, pngs, entries = {}, {}, []
         prev = c.ref.vertices
+        prev_images = None     # flow: the last tracked flash's frames (None: register to the reference)
         for i, f in enumerate(flashes):
             sub = ctx.subrange(0.1 + 0.85 * i / len(flashes), 0.1 + 0.85 * (i + 1) / len(flashes))
             tf = time.perf_counter()
@@ -199,21 +224,26 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
                 mesh = read_flash_ply(s.path(meshes[f]))
             except (PlyError, OSError) as exc:
                 problems.append(f"mesh unreadable ({exc}); flash skipped, tracking re-anchored at the reference")
-                prev = c.ref.vertices
+                prev, prev_images = c.ref.vertices, None
                 continue
-            tr = tracker.track(prev, mesh)
+            images = c.images(take, f, problems)
+            if flow:
+                tr = tracker.track(None if prev_images is None else prev, prev_images, images, mesh)
+            else:
+                tr = tracker.track(prev, mesh)
             stage = {"track": time.perf_counter() - tf}
             entry["tracking"] = tr.summary()
             if tr.matched.mean() < p.min_matched:
-                problems.append(f"tracking found only {tr.matched.mean():.0%} of the surface; flash flagged, "
+                what = "the vertices (flow)" if flow else "the surface"
+                problems.append(f"tracking found only {tr.matched.mean():.0%} of {what}; flash flagged, "
                                 "the next flash re-anchored at the reference")
                 entry["flagged"] = True
-                prev = c.ref.vertices
+                prev, prev_images = c.ref.vertices, None
             else:
-                prev = tr.vertices
+                prev, prev_images = tr.vertices, images
             frames[f] = tr.vertices
             sub.progress(0.3, f"{take}: flash {f}: textures")
-            tex = c.textures(take, f, tr.vertices, problems)
+            tex = c.textures(take, f, tr.vertices, problems, images)
             stage["textures"] = time.perf_counter() - tf - sum(stage.values())
             entry["textures"] = tex.summary()
             sub.progress(0.6, f"{take}: flash {f}: chromophore maps")

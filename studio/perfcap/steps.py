@@ -130,12 +130,12 @@ class _Context:
         return out
 
     def textures(self, take: str, flash: int, vertices: np.ndarray, problems: list[str],
-                 images: dict[str, np.ndarray] | None = None):
+                 images: dict[str, np.ndarray] | None = None, previous: np.ndarray | None = None):
         from studio.perfcap.texture import texture_flash
 
         if images is None:
             images = self.images(take, flash, problems)
-        return texture_flash(self.sampler, vertices, self.cameras, images, self.p.texture)
+        return texture_flash(self.sampler, vertices, self.cameras, images, self.p.texture, previous=previous)
 
     def tracker(self):
         """The configured tracker, with the reference flash's frames for the flow's anchors."""
@@ -213,6 +213,7 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
         frames, pngs, entries = {}, {}, []
         prev = c.ref.vertices
         prev_images = None     # flow: the last tracked flash's frames (None: register to the reference)
+        prev_contribution = None   # the last flash's contributing pair per texel (texture hysteresis)
         for i, f in enumerate(flashes):
             sub = ctx.subrange(0.1 + 0.85 * i / len(flashes), 0.1 + 0.85 * (i + 1) / len(flashes))
             tf = time.perf_counter()
@@ -243,7 +244,8 @@ def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None
                 prev, prev_images = tr.vertices, images
             frames[f] = tr.vertices
             sub.progress(0.3, f"{take}: flash {f}: textures")
-            tex = c.textures(take, f, tr.vertices, problems, images)
+            tex = c.textures(take, f, tr.vertices, problems, images, prev_contribution)
+            prev_contribution = tex.contribution
             stage["textures"] = time.perf_counter() - tf - sum(stage.values())
             entry["textures"] = tex.summary()
             sub.progress(0.6, f"{take}: flash {f}: chromophore maps")

@@ -12,10 +12,18 @@ from the best pair (``contribution`` = pair index), both textures from the same 
 bilinear samples of the linear, white-balanced images (the chromophore core's pixel convention,
 :mod:`studio.core.primaries`).
 
-Seams: where a second pair scores within ``feather`` of the best, the two are blended with weight
-falling linearly to 0 at a score gap of ``feather`` — a feathered seam, not yet the Poisson
-blending of the issue (Pérez et al. 2003), which is a later step. Texels no pair sees at cos θ ≥
-``min_cos`` are invalid (NaN).
+Temporal consistency: a texel keeps the pair it had at the previous flash (``previous``) as long as
+that pair still sees it (cos θ ≥ ``min_cos``) and scores within ``hysteresis`` of the best — so a
+face that does not move keeps every texel's camera, and a texel changes camera only when another
+is clearly better (the choice does not flip back and forth on noise, which is what makes
+per-frame texturing flicker).
+
+Seams (``seams``): ``"poisson"`` (default) blends the contributing pairs across their seams in the
+gradient domain (:func:`studio.perfcap.seams.poisson_blend`; Pérez et al. 2003); ``"feather"``
+(the first slice) blends a second pair scoring within ``feather`` of the best with a weight falling
+linearly to 0 at that gap. Either way :meth:`FlashTextures.six` — what the chromophore maps invert —
+is each texel's own pair's samples: a pair's six-primary model holds for its own cameras' values,
+not for a blend. Texels no pair sees at cos θ ≥ ``min_cos`` are invalid (NaN).
 """
 
 from __future__ import annotations
@@ -37,13 +45,17 @@ class TextureParams:
     feather: float = 0.1              # score gap (cos θ) over which a second pair fades out
     depth_tolerance_mm: float = 2.0   # z-buffer test: well above the tracked mesh's interpolation error
     border_px: float = 2.0            # keep the bilinear footprint inside the image
+    seams: str = "poisson"            # "poisson" | "feather"
+    hysteresis: float = 0.1           # cos θ a new pair must beat the previous flash's pair by
+    poisson_decay_texels: float = 12.0  # the Poisson correction's reach from a seam (texels)
 
 
 @dataclass
 class FlashTextures:
     """``clear``, ``filtered`` (S, S, 3) float32 linear (NaN where invalid); ``contribution``
     (S, S) int16 best pair (−1 invalid); ``score`` (S, S) float32 its cos θ; ``valid`` (S, S) bool;
-    ``pair_cameras`` pair → (clear id, filtered id)."""
+    ``pair_cameras`` pair → (clear id, filtered id); ``own`` (S, S, 6) the contributing pair's own
+    six samples (None: the textures are them)."""
 
     clear: np.ndarray
     filtered: np.ndarray
@@ -51,9 +63,13 @@ class FlashTextures:
     score: np.ndarray
     valid: np.ndarray
     pair_cameras: dict
+    own: np.ndarray | None = None
 
     def six(self) -> np.ndarray:
-        """(S, S, 6) the six primaries per texel (clear RGB, filtered RGB)."""
+        """(S, S, 6) the six primaries per texel (clear RGB, filtered RGB) as the contributing pair
+        saw them (module docstring: what its model inverts)."""
+        if self.own is not None:
+            return self.own
         return np.concatenate([self.clear, self.filtered], axis=-1)
 
     def summary(self) -> dict:
@@ -93,10 +109,14 @@ def _camera_view(cam: Camera, vertices: np.ndarray, faces: np.ndarray, points: n
 
 
 def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str, Camera],
-                  images: dict[str, np.ndarray], params: TextureParams | None = None) -> FlashTextures:
+                  images: dict[str, np.ndarray], params: TextureParams | None = None,
+                  previous: np.ndarray | None = None) -> FlashTextures:
     """Both textures of one flash (module docstring). ``vertices`` (N, 3) the tracked mesh (rig mm),
-    ``images`` camera id → (H, W, 3) linear RGB of the flash (a camera missing from it is skipped)."""
+    ``images`` camera id → (H, W, 3) linear RGB of the flash (a camera missing from it is skipped),
+    ``previous`` (S, S) the previous flash's ``contribution`` (None: a take's first flash)."""
     p = params or TextureParams()
+    if p.seams not in ("poisson", "feather"):
+        raise ValueError(f"unknown seam treatment {p.seams!r}; one of: poisson, feather")
     pts, nrm = sampler.points(vertices)
     k = len(pts)
     pairs, _ = pairs_of({c: cam for c, cam in cameras.items() if c in images})
@@ -119,6 +139,30 @@ def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str
     best = np.argmax(S, axis=0)
     best_score = S[best, np.arange(k)]
     valid = best_score >= p.min_cos
+    if previous is not None:                              # hysteresis: keep last flash's pair
+        ids = np.asarray(pair_ids)
+        prev = np.asarray(previous)[sampler.rows, sampler.cols]
+        pos = np.searchsorted(ids, prev).clip(0, len(ids) - 1)
+        known = (prev >= 0) & (ids[pos] == prev)
+        prev_score = np.where(known, S[pos, np.arange(k)], -np.inf)
+        keep = known & (prev_score >= p.min_cos) & (prev_score >= best_score - p.hysteresis)
+        best = np.where(keep, pos, best)
+        best_score = S[best, np.arange(k)]
+    contribution = np.where(valid, np.asarray(pair_ids)[best], -1).astype(np.int16)
+    if p.seams == "poisson":
+        from studio.perfcap.seams import poisson_blend, texel_edges
+
+        samples = np.concatenate([np.stack(clear), np.stack(filt)], axis=-1)       # (P, K, 6)
+        choice = np.where(valid, best, -1)
+        own = np.full((k, 6), np.nan, np.float32)
+        own[valid] = samples[best[valid], np.flatnonzero(valid)]
+        blended = poisson_blend(samples, choice, texel_edges(sampler.rows, sampler.cols, sampler.size),
+                                decay_texels=p.poisson_decay_texels)
+        return FlashTextures(sampler.image(blended[:, :3]), sampler.image(blended[:, 3:]),
+                             sampler.image(contribution, fill=-1).astype(np.int16),
+                             sampler.image(np.where(valid, best_score, np.nan).astype(np.float32)),
+                             sampler.image(valid, fill=False),
+                             {i: (pairs[i].left.id, pairs[i].right.id) for i in pair_ids}, sampler.image(own))
     seen = np.isfinite(S) & (S >= p.min_cos)
     gap = np.where(seen, best_score[None, :] - np.where(seen, S, 0.0), np.inf)
     w = np.clip(1.0 - gap / p.feather, 0.0, 1.0)
@@ -128,7 +172,6 @@ def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str
     f_tex = np.nansum(np.stack(filt) * w[:, :, None], axis=0) / wsum
     c_tex[~valid] = np.nan
     f_tex[~valid] = np.nan
-    contribution = np.where(valid, np.asarray(pair_ids)[best], -1).astype(np.int16)
     return FlashTextures(sampler.image(c_tex.astype(np.float32)), sampler.image(f_tex.astype(np.float32)),
                          sampler.image(contribution, fill=-1).astype(np.int16),
                          sampler.image(np.where(valid, best_score, np.nan).astype(np.float32)),

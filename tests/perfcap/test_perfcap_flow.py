@@ -46,8 +46,9 @@ def _pattern(p: np.ndarray) -> np.ndarray:
 
 
 def _render(cam: Camera, vertices: np.ndarray, faces: np.ndarray, material: np.ndarray) -> np.ndarray:
-    tri, b0, b1, _ = rasterize(cam.project(vertices), cam.to_camera(vertices)[:, 2], faces, W, H, cull_back=False)
-    img = np.zeros((H, W, 3), np.float32)
+    tri, b0, b1, _ = rasterize(cam.project(vertices), cam.to_camera(vertices)[:, 2], faces, cam.width, cam.height,
+                               cull_back=False)
+    img = np.zeros((cam.height, cam.width, 3), np.float32)
     m = tri >= 0
     img[m] = _pattern(interpolate(material, faces, tri, b0, b1).astype(np.float64))[:, None]
     return img

@@ -1,0 +1,209 @@
+"""Performance capture over a whole take, against the virtual rig's truth (issue 11 targets).
+
+On a virtual session (default: the demo preset, neutral + anger, 60 flashes per take), processed by
+the studio itself up to the meshes (``studio run --until "calibrate geometric"``, then ``studio
+reconstruct`` of the reference take's first flashes and the measured take), this runs the perfcap
+step (optical-flow tracking, two textures, maps, files) over the take and, in the same run, the
+first slice's normal-projection tracker over the same meshes as the baseline. Reported:
+
+* tracked vertices vs the true material points, RMS per flash (mm, face region, vertices the
+  reference put within 5 mm of the true surface — as tests/perfcap), for both trackers; the drift
+  figure: mean RMS of the last tenth of the flashes over the first tenth's (target ≤ 1.1);
+* seconds per flash of the perfcap step (tracking, textures, maps, files; target ≤ 10 s on 2 cores)
+  and of each tracker alone, with the load average before and after (the machine is shared);
+* the textures' seam / interior gradient energy (target ≤ 1.2×) and the flash-to-flash texel change
+  where the face does not change (see ``texture_figures``).
+
+    python benchmarks/bench_perfcap.py /tmp/perfcap-demo --make             # render + process + measure
+    python benchmarks/bench_perfcap.py /tmp/perfcap-demo --take anger         # measure an existing one
+    python benchmarks/bench_perfcap.py /tmp/perfcap-tiny --make --preset tiny --frames 12
+
+Results: benchmarks/results/perfcap.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "perfcap"))  # the truth helpers
+from _common import save  # noqa: E402
+from perfcap_truth import material_points, rig_to_world, rms, to_world, true_positions  # noqa: E402
+
+
+def make(out: Path, preset: str, frames: int, take: str, reference_take: str, seed: int, short_calibration: bool) -> None:
+    """Render the virtual session and process it with the studio's own commands up to the meshes.
+    ``short_calibration``: 4 chart, 16 board and 12 rig-board flashes (the preset's resolution and
+    take, a quarter of its calibration footage: what a shared 2-core machine renders in minutes)."""
+    from studio.synth.presets import PRESETS
+    from studio.synth.synthesize import synthesize
+
+    p = PRESETS[preset]
+    if short_calibration:
+        p = replace(p, chart_frames=4, board_frames=16, rig_board_frames=12)
+    if not (out / "session" / "session.json").is_file():
+        synthesize(None, out, p, frames=frames, expressions=[reference_take, take], seed=seed)
+    s = str(out / "session")
+    studio = [sys.executable, "-m", "studio"]
+    for args in (["run", s, "--until", "calibrate geometric", "--quiet"],
+                 ["reconstruct", s, "--take", reference_take, "--flashes", "0:2", "--quiet"],
+                 ["reconstruct", s, "--take", take, "--quiet"]):
+        print("$ studio", " ".join(args), flush=True)
+        subprocess.run(studio + args, check=True, stdout=subprocess.DEVNULL)
+
+
+def _face_vertices(gt, ref, sim):
+    """(cell, bary) of each reference vertex's true material point and the mask of vertices
+    measured (the truth's face region, within 5 mm of the true surface at the reference flash)."""
+    from studio.reconstruct.evaluate import face_region
+
+    cell, bary, d0 = material_points(gt, ref.take, ref.flash, to_world(ref.vertices, sim))
+    mesh = gt.mesh()
+    uv = np.einsum("kj,kjc->kc", bary, mesh.uv[mesh.faces[cell]].astype(np.float64))
+    keep = face_region(uv[:, 0], uv[:, 1]) & (d0 < 5.0)
+    return cell[keep], bary[keep], keep, float(rms(d0[keep]))
+
+
+def material_rms(gt, take, flashes, verts, sim, cell, bary, keep) -> list[float]:
+    return [rms(np.linalg.norm(to_world(v[keep], sim) - true_positions(gt, take, f, cell, bary), axis=1))
+            for f, v in zip(flashes, verts)]
+
+
+def drift(series: list[float]) -> dict:
+    n = max(1, len(series) // 10)
+    first, last = float(np.mean(series[:n])), float(np.mean(series[-n:]))
+    return {"rms_mean_mm": float(np.mean(series)), "rms_max_mm": float(np.max(series)), "first_tenth_mm": first,
+            "last_tenth_mm": last, "last_over_first": last / first, "flashes_per_tenth": n}
+
+
+def baseline_tracking(session, take: str, ref, flashes: list[int]):
+    """The first slice's normal-projection tracker over the take's meshes: (vertices, seconds)."""
+    from studio.perfcap.steps import _meshes
+    from studio.perfcap.track import Tracker
+    from studio.reconstruct.ply import read_flash_ply
+
+    meshes = _meshes(session.manifest, take)
+    tracker = Tracker(ref.n_vertices, ref.faces)
+    prev, out, secs = ref.vertices, [], []
+    for f in flashes:
+        mesh = read_flash_ply(session.path(meshes[f]))
+        t = time.perf_counter()
+        res = tracker.track(prev, mesh)
+        secs.append(time.perf_counter() - t)
+        prev = res.vertices if res.matched.mean() >= 0.5 else ref.vertices
+        out.append(res.vertices)
+    return out, secs
+
+
+def texture_figures(root: Path, take: str, flashes: list[int]) -> dict:
+    """Seam / interior gradient energy per flash (squared log-G differences of 4-neighbour texels
+    whose contributing pair differs, over those whose pair is the same: the issue's figure) and the
+    flash-to-flash change of the clear texture's G (median |ΔG|/G over texels valid in both)."""
+    from studio.session.exr import read_exr
+
+    seams, changes, prev = [], [], None
+    for f in flashes:
+        t = read_exr(root / take / f"flash-{f:04d}" / "textures.exr")
+        g = np.log(np.maximum(t["G"], 1e-4))
+        v = (t["valid"] > 0.5) & np.isfinite(t["G"])
+        seam, inner = [], []
+        for a, b in (((slice(None), slice(0, -1)), (slice(None), slice(1, None))),
+                     ((slice(0, -1), slice(None)), (slice(1, None), slice(None)))):
+            ok = v[a] & v[b]
+            d = (g[a] - g[b])[ok] ** 2
+            across = (t["contribution"][a] != t["contribution"][b])[ok]
+            seam.append(d[across])
+            inner.append(d[~across])
+        seam, inner = np.concatenate(seam), np.concatenate(inner)
+        seams.append(float(seam.mean() / inner.mean()) if seam.size and inner.size else float("nan"))
+        if prev is not None:
+            both = v & prev[1]
+            changes.append(float(np.median(np.abs(t["G"][both] - prev[0][both]) / np.maximum(prev[0][both], 1e-4))))
+        prev = (t["G"], v)
+    return {"seam_over_interior_per_flash": seams, "seam_over_interior_median": float(np.nanmedian(seams)),
+            "flash_to_flash_relative_change_median": float(np.median(changes)) if changes else None}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("folder", type=Path, help="the virtual shoot (what `studio synth --out` made)")
+    ap.add_argument("--make", action="store_true", help="render and process it first (minutes)")
+    ap.add_argument("--make-only", action="store_true", help="render and process it, measure nothing")
+    ap.add_argument("--short-calibration", action="store_true", help="a quarter of the calibration footage")
+    ap.add_argument("--preset", default="demo")
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--take", default="anger")
+    ap.add_argument("--reference-take", default="neutral")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--name", default="perfcap", help="results file name")
+    a = ap.parse_args()
+    if a.make or a.make_only:
+        make(a.folder, a.preset, a.frames, a.take, a.reference_take, a.seed, a.short_calibration)
+    if a.make_only:
+        return
+
+    from studio.perfcap.reference import load_reference
+    from studio.perfcap.steps import PerfcapParams, perfcap_session
+    from studio.session import Session
+    from studio.synth.truth import GroundTruth
+
+    session = Session.open(a.folder / "session", check_files=False)
+    gt = GroundTruth(a.folder / "truth")
+    load = {"before": os.getloadavg()}
+    params = PerfcapParams(reference_take=a.reference_take)
+    t0 = time.perf_counter()
+    summary = perfcap_session(None, session, a.take, params)
+    wall = time.perf_counter() - t0
+    load["after perfcap"] = os.getloadavg()
+    root = session.path("perfcap")
+    ref = load_reference(root / "reference.npz")
+    flashes = summary["vertex_flashes"]
+    verts = np.load(root / a.take / "vertices.npy", allow_pickle=False).astype(np.float64)
+    base, base_secs = baseline_tracking(session, a.take, ref, flashes)
+    load["after baseline"] = os.getloadavg()
+    sim = rig_to_world(session, gt)
+    cell, bary, keep, ref_rms = _face_vertices(gt, ref, sim)
+    flow_rms = material_rms(gt, a.take, flashes, verts, sim, cell, bary, keep)
+    base_rms = material_rms(gt, a.take, flashes, base, sim, cell, bary, keep)
+    entries = summary["flashes"]
+    stage = {k: float(np.median([e["stage_seconds"][k] for e in entries if "stage_seconds" in e]))
+             for k in ("track", "textures", "maps", "files")}
+    result = {
+        "session": str(a.folder), "preset": a.preset, "take": a.take, "flashes": len(flashes),
+        "reference": {"take": ref.take, "flash": ref.flash, "vertices": ref.n_vertices,
+                      "charts": ref.meta.get("charts"), "vs_true_surface_rms_mm": ref_rms,
+                      "vertices_measured": int(keep.sum())},
+        "flow": {"per_flash_rms_mm": flow_rms, **drift(flow_rms),
+                 "anchored_share": [e["tracking"].get("anchored") for e in entries if "tracking" in e],
+                 "anchor_frames": int(sum(bool(e["tracking"].get("anchor_frame")) for e in entries if "tracking" in e)),
+                 "flagged": [e["flash"] for e in entries if e.get("flagged")]},
+        "baseline_normal_projection": {"per_flash_rms_mm": base_rms, **drift(base_rms),
+                                       "track_seconds_median": float(np.median(base_secs))},
+        "seconds": {"perfcap_wall": wall, "per_flash": [e.get("seconds") for e in entries],
+                    "per_flash_median": float(np.median([e["seconds"] for e in entries if "seconds" in e])),
+                    "stage_median": stage, "setup": summary["setup_seconds"]},
+        "textures": texture_figures(root, a.take, flashes),
+        "load_average_1_5_15": load,
+    }
+    save(a.name, result)
+    f, b, s = result["flow"], result["baseline_normal_projection"], result["seconds"]
+    print(f"{a.preset} {a.take}, {len(flashes)} flashes (load {load['before'][0]:.1f} → {load['after baseline'][0]:.1f})")
+    print(f"  flow:     RMS {f['rms_mean_mm']:.3f} mm (max {f['rms_max_mm']:.3f}), last/first tenth "
+          f"{f['last_over_first']:.2f}, anchor frames {f['anchor_frames']}, flagged {f['flagged']}")
+    print(f"  baseline: RMS {b['rms_mean_mm']:.3f} mm (max {b['rms_max_mm']:.3f}), last/first tenth "
+          f"{b['last_over_first']:.2f}")
+    print(f"  seconds per flash (median) {s['per_flash_median']:.1f}: {s['stage_median']}; baseline track "
+          f"{b['track_seconds_median']:.1f}")
+    print(f"  seams / interior {result['textures']['seam_over_interior_median']:.2f}, flash-to-flash ΔG "
+          f"{result['textures']['flash_to_flash_relative_change_median']}")
+
+
+if __name__ == "__main__":
+    main()

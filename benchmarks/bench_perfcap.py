@@ -40,14 +40,14 @@ from perfcap_truth import material_points, rig_to_world, rms, to_world, true_pos
 
 def make(out: Path, preset: str, frames: int, take: str, reference_take: str, seed: int, short_calibration: bool) -> None:
     """Render the virtual session and process it with the studio's own commands up to the meshes.
-    ``short_calibration``: 4 chart, 16 board and 12 rig-board flashes (the preset's resolution and
-    take, a quarter of its calibration footage: what a shared 2-core machine renders in minutes)."""
+    ``short_calibration``: 4 chart flashes, a quarter of the board sweep's (≥ 12) and 10 rig-board
+    flashes (the preset's resolution and take: what a shared 2-core machine renders in minutes)."""
     from studio.synth.presets import PRESETS
     from studio.synth.synthesize import synthesize
 
     p = PRESETS[preset]
-    if short_calibration:
-        p = replace(p, chart_frames=4, board_frames=16, rig_board_frames=12)
+    if short_calibration:   # the tiny preset's test shoot uses 4 / 12 / 10 (tests/perfcap/conftest.py)
+        p = replace(p, chart_frames=4, board_frames=max(12, p.board_frames // 4), rig_board_frames=10)
     if not (out / "session" / "session.json").is_file():
         synthesize(None, out, p, frames=frames, expressions=[reference_take, take], seed=seed)
     s = str(out / "session")
@@ -131,6 +131,45 @@ def texture_figures(root: Path, take: str, flashes: list[int]) -> dict:
             "flash_to_flash_relative_change_median": float(np.median(changes)) if changes else None}
 
 
+def scale_figures(folder: Path, gt, take: str) -> dict:
+    """Where the 0.74–0.89 scale between the session's linear frames and the truth's images comes
+    from. Per camera and channel, at the take's reference flash over the face's pixels: ``ratio`` =
+    median(FlashReader linear / truth "gains applied" image); the truth image is k_c·(w_d·ρ + w_s)
+    (studio.synth.render) while the calibrated tone curve decodes to ρ relative to the chart's white
+    diffuser (studio.core.tone_curve: the neutral patches pin white = 1), i.e. to
+    x / (k_c · w_d,chart). So ratio · k_c should be one constant over every camera and channel, equal
+    to 1 / w_d,chart — the panels' irradiance at the chart (studio.synth.scenes.ChartScene's pose)."""
+    from studio.reconstruct.sources import SessionSource
+    from studio.synth.cameras import FACE_CENTRE
+    from studio.synth.planar import rotation_xyz
+    from studio.synth.render import shade
+
+    src = SessionSource(folder / "session")
+    f = gt.reference_flash(take)
+    out = {}
+    try:
+        for cid in sorted(src.cameras()[0]):
+            lin = src.image(take, f, cid)
+            t = gt.reference(take, cid)
+            true = np.stack([t[c] for c in "RGB"], axis=-1)
+            face = (t["depth"] > 0) & (true[..., 1] > 0.05) & np.isfinite(lin).all(-1)
+            ratio = np.median(lin[face] / true[face], axis=0)
+            k = np.asarray(gt.camera(cid).gains, float)
+            out[cid] = {"ratio": ratio.round(4).tolist(), "k_c": k.round(4).tolist(),
+                        "ratio_times_k_c": (ratio * k).round(4).tolist()}
+    finally:
+        src.close()
+    r = rotation_xyz(-2.0, 0.0, 1.5)   # ChartScene's pose (studio/synth/scenes.py): at the face's place
+    centre = (FACE_CENTRE + np.array([0.0, -20.0, 10.0]))[None].astype(np.float32)
+    cams = np.array([gt.camera(c).centre for c in out])
+    wd, _ = shade(centre, (r @ [0.0, 0.0, 1.0])[None].astype(np.float32), cams.mean(0), gt.lights)
+    prod = np.array([v["ratio_times_k_c"] for v in out.values()])
+    return {"per_camera": out, "ratio_range": [float(min(min(v["ratio"]) for v in out.values())),
+                                               float(max(max(v["ratio"]) for v in out.values()))],
+            "ratio_times_k_c_mean": float(prod.mean()), "ratio_times_k_c_cv": float(prod.std() / prod.mean()),
+            "one_over_wd_chart_centre": float(1.0 / wd[0])}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", type=Path, help="the virtual shoot (what `studio synth --out` made)")
@@ -158,9 +197,9 @@ def main() -> None:
     gt = GroundTruth(a.folder / "truth")
     load = {"before": os.getloadavg()}
     params = PerfcapParams(reference_take=a.reference_take)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     summary = perfcap_session(None, session, a.take, params)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0   # process CPU: every thread's
     load["after perfcap"] = os.getloadavg()
     root = session.path("perfcap")
     ref = load_reference(root / "reference.npz")
@@ -186,10 +225,12 @@ def main() -> None:
                  "flagged": [e["flash"] for e in entries if e.get("flagged")]},
         "baseline_normal_projection": {"per_flash_rms_mm": base_rms, **drift(base_rms),
                                        "track_seconds_median": float(np.median(base_secs))},
-        "seconds": {"perfcap_wall": wall, "per_flash": [e.get("seconds") for e in entries],
+        "seconds": {"perfcap_wall": wall, "perfcap_cpu": cpu,
+                    "cpu_per_flash_incl_setup": cpu / max(1, len(flashes)), "per_flash": [e.get("seconds") for e in entries],
                     "per_flash_median": float(np.median([e["seconds"] for e in entries if "seconds" in e])),
                     "stage_median": stage, "setup": summary["setup_seconds"]},
         "textures": texture_figures(root, a.take, flashes),
+        "linear_vs_truth_scale": scale_figures(a.folder, gt, a.take),
         "load_average_1_5_15": load,
     }
     save(a.name, result)
@@ -199,8 +240,12 @@ def main() -> None:
           f"{f['last_over_first']:.2f}, anchor frames {f['anchor_frames']}, flagged {f['flagged']}")
     print(f"  baseline: RMS {b['rms_mean_mm']:.3f} mm (max {b['rms_max_mm']:.3f}), last/first tenth "
           f"{b['last_over_first']:.2f}")
-    print(f"  seconds per flash (median) {s['per_flash_median']:.1f}: {s['stage_median']}; baseline track "
+    print(f"  seconds per flash (median wall) {s['per_flash_median']:.1f}: {s['stage_median']}; CPU s per flash "
+          f"{s['cpu_per_flash_incl_setup']:.1f} (setup included); baseline track "
           f"{b['track_seconds_median']:.1f}")
+    sc = result["linear_vs_truth_scale"]
+    print(f"  linear/truth ratio {sc['ratio_range']}, × k_c: {sc['ratio_times_k_c_mean']:.3f} "
+          f"(cv {sc['ratio_times_k_c_cv']:.3f}); 1/w_d at the chart {sc['one_over_wd_chart_centre']:.3f}")
     print(f"  seams / interior {result['textures']['seam_over_interior_median']:.2f}, flash-to-flash ΔG "
           f"{result['textures']['flash_to_flash_relative_change_median']}")
 

@@ -176,13 +176,19 @@ class _Context:
 def _write_textures(path: Path, tex) -> Path:
     from studio.core.images import write_image
 
-    chans = np.concatenate([tex.clear, tex.filtered, tex.contribution[..., None].astype(np.float32),
-                            tex.score[..., None], tex.valid[..., None].astype(np.float32)], axis=-1)
-    return write_image(path, chans, channel_names=["R", "G", "B", "Rf", "Gf", "Bf", "contribution", "score", "valid"],
-                       attributes={"studio_units": TEXTURE_UNITS,
-                                   "studio_contribution": "stereo pair index of the texel's cameras, -1 none",
-                                   "studio_score": "cos of the contributing pair's worse view angle",
-                                   "studio_pairs": str({k: list(v) for k, v in tex.pair_cameras.items()})})
+    chans = [tex.clear, tex.filtered, tex.contribution[..., None].astype(np.float32), tex.score[..., None],
+             tex.valid[..., None].astype(np.float32)]
+    names = ["R", "G", "B", "Rf", "Gf", "Bf", "contribution", "score", "valid"]
+    attrs = {"studio_units": TEXTURE_UNITS,
+             "studio_contribution": "stereo pair index of the texel's cameras, -1 none",
+             "studio_score": "cos of the contributing pair's worse view angle",
+             "studio_pairs": str({k: list(v) for k, v in tex.pair_cameras.items()})}
+    if tex.noise is not None:
+        chans.append(tex.noise)
+        names += ["noise_R", "noise_G", "noise_B", "noise_Rf", "noise_Gf", "noise_Bf"]
+        attrs["studio_noise"] = ("1 sigma sensor noise of the contributing pair's own samples, linear units "
+                                 "(Poisson-Gaussian model per camera from its frame, studio.perfcap.noise)")
+    return write_image(path, np.concatenate(chans, axis=-1), channel_names=names, attributes=attrs)
 
 
 def perfcap_session(ctx, session, take: str, params: PerfcapParams | None = None) -> dict:

@@ -55,7 +55,9 @@ class FlashTextures:
     """``clear``, ``filtered`` (S, S, 3) float32 linear (NaN where invalid); ``contribution``
     (S, S) int16 best pair (−1 invalid); ``score`` (S, S) float32 its cos θ; ``valid`` (S, S) bool;
     ``pair_cameras`` pair → (clear id, filtered id); ``own`` (S, S, 6) the contributing pair's own
-    six samples (None: the textures are them)."""
+    six samples (None: the textures are them); ``noise`` (S, S, 6) their 1σ sensor noise, linear
+    units (:mod:`studio.perfcap.noise`, each camera's model from its own frame); ``noise_models``
+    camera id → :class:`~studio.perfcap.noise.NoiseModel`."""
 
     clear: np.ndarray
     filtered: np.ndarray
@@ -64,6 +66,8 @@ class FlashTextures:
     valid: np.ndarray
     pair_cameras: dict
     own: np.ndarray | None = None
+    noise: np.ndarray | None = None
+    noise_models: dict | None = None
 
     def six(self) -> np.ndarray:
         """(S, S, 6) the six primaries per texel (clear RGB, filtered RGB) as the contributing pair
@@ -119,8 +123,11 @@ def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str
         raise ValueError(f"unknown seam treatment {p.seams!r}; one of: poisson, feather")
     pts, nrm = sampler.points(vertices)
     k = len(pts)
+    from studio.perfcap.noise import estimate_noise
+
     pairs, _ = pairs_of({c: cam for c, cam in cameras.items() if c in images})
-    scores, clear, filt, pair_ids = [], [], [], []
+    noise_models = {c: estimate_noise(images[c]) for pr in pairs.values() for c in (pr.left.id, pr.right.id)}
+    scores, clear, filt, pair_ids, sig = [], [], [], [], []
     for idx, pair in pairs.items():
         views = [_camera_view(cam, vertices, sampler.faces, pts, nrm, p) for cam in (pair.left, pair.right)]
         ok = views[0][2] & views[1][2]
@@ -132,6 +139,7 @@ def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str
         scores.append(s)
         clear.append(cl)
         filt.append(fi)
+        sig.append(np.concatenate([noise_models[pair.left.id].sigma(cl), noise_models[pair.right.id].sigma(fi)], axis=1))
         pair_ids.append(idx)
     if not pair_ids:
         raise ValueError("no complete camera pair with an image for this flash")
@@ -149,6 +157,9 @@ def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str
         best = np.where(keep, pos, best)
         best_score = S[best, np.arange(k)]
     contribution = np.where(valid, np.asarray(pair_ids)[best], -1).astype(np.int16)
+    noise = np.full((k, 6), np.nan, np.float32)
+    noise[valid] = np.stack(sig)[best[valid], np.flatnonzero(valid)]
+    noise = sampler.image(noise)
     if p.seams == "poisson":
         from studio.perfcap.seams import poisson_blend, texel_edges
 
@@ -162,7 +173,8 @@ def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str
                              sampler.image(contribution, fill=-1).astype(np.int16),
                              sampler.image(np.where(valid, best_score, np.nan).astype(np.float32)),
                              sampler.image(valid, fill=False),
-                             {i: (pairs[i].left.id, pairs[i].right.id) for i in pair_ids}, sampler.image(own))
+                             {i: (pairs[i].left.id, pairs[i].right.id) for i in pair_ids}, sampler.image(own),
+                             noise, noise_models)
     seen = np.isfinite(S) & (S >= p.min_cos)
     gap = np.where(seen, best_score[None, :] - np.where(seen, S, 0.0), np.inf)
     w = np.clip(1.0 - gap / p.feather, 0.0, 1.0)
@@ -176,4 +188,4 @@ def texture_flash(sampler: TexelSampler, vertices: np.ndarray, cameras: dict[str
                          sampler.image(contribution, fill=-1).astype(np.int16),
                          sampler.image(np.where(valid, best_score, np.nan).astype(np.float32)),
                          sampler.image(valid, fill=False),
-                         {i: (pairs[i].left.id, pairs[i].right.id) for i in pair_ids})
+                         {i: (pairs[i].left.id, pairs[i].right.id) for i in pair_ids}, None, noise, noise_models)

@@ -4,7 +4,8 @@ Made once from the neutral take's first good flash mesh (:class:`studio.reconstr
 rig mm): duplicate points merged and degenerate triangles dropped (VTK ``vtkCleanPolyData``), the
 largest connected surface kept (``vtkConnectivityFilter``: stray fragments of the fusion go),
 holes up to ``hole_radius_mm`` filled (``vtkFillHolesFilter``, whose hole size is the radius of
-the hole's bounding sphere, so the mouth — a slit ≈ 50 mm wide — stays open), triangulated, then
+the hole's bounding sphere, so the mouth — a slit ≈ 50 mm wide — stays open), triangulated, the
+rim's spikes trimmed (:func:`trim_rim`: fewer, larger charts), then
 unwrapped by xatlas (Young's atlas generator: charts by normal deviation and planarity, LSCM
 parametrisation, packing with ``padding_texels`` between charts; https://github.com/jpcy/xatlas).
 
@@ -29,7 +30,7 @@ import numpy as np
 from studio.reconstruct.mesh import FlashMesh, vertex_normals
 from studio.session.atomic import atomic_path
 
-__all__ = ["ReferenceMesh", "ReferenceError", "build_reference", "save_reference", "load_reference"]
+__all__ = ["ReferenceMesh", "ReferenceError", "build_reference", "save_reference", "load_reference", "trim_rim"]
 
 REFERENCE_FORMAT = "studio.perfcap-reference/1"
 
@@ -81,10 +82,31 @@ def orient_normals(normals: np.ndarray, vertices: np.ndarray, camera_centres: np
     return (-normals if flipped else normals), flipped
 
 
+def trim_rim(faces: np.ndarray, passes: int) -> np.ndarray:
+    """``faces`` without the rim's spikes: ``passes`` times, triangles with two or three boundary
+    edges (a triangle hanging off the surface by one edge or one vertex — what a fusion's ragged
+    border is made of) are dropped. Each spike becomes a chart of its own in xatlas (its normal
+    deviates from its neighbours'), so they inflate the chart count without adding face."""
+    f = np.asarray(faces, np.int64)
+    for _ in range(max(0, int(passes))):
+        e = np.sort(np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1), axis=2)   # (F, 3, 2)
+        key = e[..., 0] * (int(f.max()) + 1) + e[..., 1]
+        _, inverse, counts = np.unique(key.ravel(), return_inverse=True, return_counts=True)
+        boundary = (counts[inverse] == 1).reshape(-1, 3).sum(axis=1)
+        keep = boundary < 2
+        if keep.all():
+            break
+        f = f[keep]
+    return f.astype(np.int32)
+
+
 def build_reference(mesh: FlashMesh, camera_centres: np.ndarray, *, hole_radius_mm: float = 12.0,
-                    atlas_size: int = 512, padding_texels: int = 3) -> ReferenceMesh:
+                    atlas_size: int = 512, padding_texels: int = 3, rim_passes: int = 3,
+                    chart_max_cost: float = 2.0) -> ReferenceMesh:
     """The reference of ``mesh`` (module docstring); ``camera_centres`` (C, 3) rig mm orient the
-    normals. Raises :class:`ReferenceError` when nothing face-sized is left."""
+    normals; ``rim_passes`` of :func:`trim_rim` after the hole filling; ``chart_max_cost`` xatlas's
+    ``ChartOptions.max_cost`` (its default 2: higher grows larger, fewer charts at more stretch).
+    Raises :class:`ReferenceError` when nothing face-sized is left."""
     import xatlas
 
     if mesh.n_faces == 0:
@@ -100,6 +122,13 @@ def build_reference(mesh: FlashMesh, camera_centres: np.ndarray, *, hole_radius_
                                               manifold_edges=False, non_manifold_edges=False).n_cells
     v = np.asarray(poly.points, np.float64)
     f = _faces_of(poly)
+    n_before_trim = len(f)
+    if len(f) and rim_passes:
+        f = trim_rim(f, rim_passes)
+        used = np.zeros(len(v), bool)
+        used[f.ravel()] = True
+        remap = np.cumsum(used) - 1
+        v, f = v[used], remap[f].astype(np.int32)
     if len(f) < 100:
         raise ReferenceError(f"take {mesh.take!r}, flash {mesh.flash}: only {len(f)} triangles left after "
                              "cleaning; choose another flash (studio perfcap --reference-flash)")
@@ -107,9 +136,11 @@ def build_reference(mesh: FlashMesh, camera_centres: np.ndarray, *, hole_radius_
     pack.resolution = int(atlas_size)
     pack.padding = int(padding_texels)
     pack.bilinear = True
+    charts = xatlas.ChartOptions()
+    charts.max_cost = float(chart_max_cost)
     atlas = xatlas.Atlas()
     atlas.add_mesh(v.astype(np.float32), f.astype(np.uint32))
-    atlas.generate(pack_options=pack)
+    atlas.generate(chart_options=charts, pack_options=pack)
     vmapping, indices, uvs = atlas[0]
     uv_vertex = np.asarray(vmapping, np.int32)
     uv_faces = np.asarray(indices, np.int32).reshape(-1, 3)
@@ -120,7 +151,7 @@ def build_reference(mesh: FlashMesh, camera_centres: np.ndarray, *, hole_radius_
     meta = {"triangles_in": int(n_in), "triangles_largest_component": int(n_largest),
             "triangles": int(len(faces)), "vertices": int(len(v)), "uv_vertices": int(len(uv_vertex)),
             "boundary_edges_before_filling": int(n_open_before), "boundary_edges_after": int(n_open_after),
-            "charts": int(atlas.chart_count), "atlas_utilization": float(np.mean(atlas.utilization)),
+            "triangles_trimmed_from_rim": int(n_before_trim - len(f)), "charts": int(atlas.chart_count), "atlas_utilization": float(np.mean(atlas.utilization)),
             "hole_radius_mm": float(hole_radius_mm)}
     return ReferenceMesh(v, faces.astype(np.int32), normals, np.asarray(uvs, np.float32), uv_faces, uv_vertex,
                          int(atlas_size), mesh.take, int(mesh.flash), meta)

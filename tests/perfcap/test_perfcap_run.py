@@ -152,8 +152,7 @@ def test_clear_texture_against_the_true_image(ctx):
 
 def test_seam_gradient_energy_against_the_interior(ctx):
     """Squared log-G differences between 4-neighbour texels where the contributing pair changes
-    (seams) against where it does not (the issue's target for Poisson blending: ≤ 1.2×). Feathered
-    seams are measured, not yet meant to meet it; the bound below guards against a regression."""
+    (seams) against where it does not (the issue's target for Poisson blending: ≤ 1.2×)."""
     _, _, root, summaries, _, _ = ctx
     figures = {}
     for take in TAKES:
@@ -174,8 +173,35 @@ def test_seam_gradient_energy_against_the_interior(ctx):
             ratio = float(seam.mean() / inner.mean())
             figures[f"{take} flash {e['flash']}: seam / interior gradient energy (mean, median)"] = (
                 round(ratio, 2), round(float(np.median(seam) / np.median(inner)), 2))
-            assert ratio < 10.0
-    FIGURES["seams (feathered)"] = figures
+            assert ratio < SEAM_BOUND, (take, e["flash"], ratio)
+    FIGURES["seams (Poisson)"] = figures
+
+
+SEAM_BOUND = 2.0   # the issue's 1.2× is the benchmark's figure (README); this guards a regression
+
+
+def test_texels_keep_their_pair_and_carry_a_noise_estimate(ctx):
+    """Temporal consistency: from one flash to the next of a take the contributing pair of a texel
+    changes only where another pair became clearly better (hysteresis); every valid texel has a
+    finite, camcorder-sized noise σ."""
+    _, _, root, summaries, _, _ = ctx
+    figures = {}
+    for take in TAKES:
+        prev = None
+        for e in summaries[take]["flashes"]:
+            t = read_exr(root / take / f"flash-{e['flash']:04d}" / "textures.exr")
+            v = t["valid"] > 0.5
+            sigma = t["noise_G"][v]
+            assert np.isfinite(sigma).mean() > 0.99
+            assert 1e-4 < float(np.nanmedian(sigma)) < 0.05
+            if prev is not None:
+                both = v & prev[1]
+                kept = float((t["contribution"][both] == prev[0][both]).mean())
+                figures[f"{take} flash {e['flash']}: texels keeping their pair, noise σ_G median"] = (
+                    round(kept, 4), round(float(np.nanmedian(sigma)), 5))
+                assert kept > 0.9
+            prev = (t["contribution"], v)
+    FIGURES["temporal consistency, noise"] = figures
 
 
 def test_maps_are_finite_where_valid_and_delta_is_zero_at_the_reference(ctx):

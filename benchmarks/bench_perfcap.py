@@ -56,7 +56,9 @@ def make(out: Path, preset: str, frames: int, take: str, reference_take: str, se
                  ["reconstruct", s, "--take", reference_take, "--flashes", "0:2", "--quiet"],
                  ["reconstruct", s, "--take", take, "--quiet"]):
         print("$ studio", " ".join(args), flush=True)
-        subprocess.run(studio + args, check=True, stdout=subprocess.DEVNULL)
+        code = subprocess.run(studio + args, stdout=subprocess.DEVNULL).returncode
+        if code not in (0, 1):   # 1: problems named on stderr (a pair left out of a flash), the rest done
+            raise SystemExit(f"studio {' '.join(args)} failed (exit {code})")
 
 
 def _face_vertices(gt, ref, sim):

@@ -104,6 +104,38 @@ def baseline_tracking(session, take: str, ref, flashes: list[int]):
     return out, secs
 
 
+def flow_tracking(session, take: str, ref, flashes: list[int]):
+    """The optical-flow tracker alone over the take (as the perfcap step drives it, without textures
+    and maps): (vertices, seconds, CPU seconds, summaries)."""
+    from studio.perfcap.flow import FlowTracker
+    from studio.perfcap.steps import PerfcapParams, _meshes
+    from studio.reconstruct.ply import read_flash_ply
+    from studio.reconstruct.sources import SessionSource
+
+    p = PerfcapParams()
+    src = SessionSource(session)
+    cams, _ = src.cameras()
+    meshes = _meshes(session.manifest, take)
+    try:
+        images = lambda t, f: {c: src.image(t, f, c) for c in cams}  # noqa: E731
+        tracker = FlowTracker(ref.faces, cams, ref.vertices, images(ref.take, ref.flash), p.flow)
+        prev, prev_images, out, secs, cpu, sums = None, None, [], [], [], []
+        for f in flashes:
+            mesh = read_flash_ply(session.path(meshes[f]))
+            im = images(take, f)
+            t, c = time.perf_counter(), time.process_time()
+            res = tracker.track(prev, prev_images, im, mesh)
+            secs.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
+            ok = res.matched.mean() >= p.min_matched
+            prev, prev_images = (res.vertices, im) if ok else (None, None)
+            out.append(res.vertices)
+            sums.append(res.summary() | {"flash": f, "flagged": not ok})
+    finally:
+        src.close()
+    return out, secs, cpu, sums
+
+
 def texture_figures(root: Path, take: str, flashes: list[int]) -> dict:
     """Seam / interior gradient energy per flash (squared log-G differences of 4-neighbour texels
     whose contributing pair differs, over those whose pair is the same: the issue's figure) and the
@@ -172,6 +204,50 @@ def scale_figures(folder: Path, gt, take: str) -> dict:
             "one_over_wd_chart_centre": float(1.0 / wd[0])}
 
 
+def track_only(a, session, gt, load) -> None:
+    """Drift of both trackers over the take, tracking seconds per flash (the reference is made by
+    the perfcap step's own code on first need, as in a run)."""
+    from studio.perfcap.reference import load_reference
+    from studio.perfcap.steps import PerfcapParams, _Context, _meshes
+
+    ref_path = session.path("perfcap") / "reference.npz"
+    if not ref_path.is_file():
+        from studio.engine.progress import as_progress
+
+        _Context(as_progress(None), session, PerfcapParams(reference_take=a.reference_take)).source.close()
+    ref = load_reference(ref_path)
+    flashes = sorted(_meshes(session.manifest, a.take))
+    flow, secs, cpu, sums = flow_tracking(session, a.take, ref, flashes)
+    load["after flow"] = os.getloadavg()
+    base, base_secs = baseline_tracking(session, a.take, ref, flashes)
+    load["after baseline"] = os.getloadavg()
+    sim = rig_to_world(session, gt)
+    cell, bary, keep, ref_rms = _face_vertices(gt, ref, sim)
+    flow_rms = material_rms(gt, a.take, flashes, flow, sim, cell, bary, keep)
+    base_rms = material_rms(gt, a.take, flashes, base, sim, cell, bary, keep)
+    result = {"session": str(a.folder), "preset": a.preset, "take": a.take, "flashes": len(flashes), "mode": "track-only",
+              "reference": {"take": ref.take, "flash": ref.flash, "vertices": ref.n_vertices, "charts": ref.meta.get("charts"),
+                            "vs_true_surface_rms_mm": ref_rms, "vertices_measured": int(keep.sum())},
+              "flow": {"per_flash_rms_mm": flow_rms, **drift(flow_rms), "per_flash": sums,
+                       "track_seconds_median": float(np.median(secs)), "track_cpu_seconds_median": float(np.median(cpu)),
+                       "anchor_frames": int(sum(s["anchor_frame"] for s in sums)),
+                       "flagged": [s["flash"] for s in sums if s["flagged"]]},
+              "baseline_normal_projection": {"per_flash_rms_mm": base_rms, **drift(base_rms),
+                                             "track_seconds_median": float(np.median(base_secs))},
+              "linear_vs_truth_scale": scale_figures(a.folder, gt, a.take),
+              "load_average_1_5_15": load}
+    save(a.name, result)
+    f, b = result["flow"], result["baseline_normal_projection"]
+    print(f"{a.preset} {a.take}, {len(flashes)} flashes, track only (load {load['before'][0]:.1f} → "
+          f"{load['after baseline'][0]:.1f})")
+    print(f"  flow:     RMS {f['rms_mean_mm']:.3f} mm (max {f['rms_max_mm']:.3f}), last/first tenth "
+          f"{f['last_over_first']:.2f}, anchor frames {f['anchor_frames']}, flagged {f['flagged']}, "
+          f"{f['track_seconds_median']:.1f} s ({f['track_cpu_seconds_median']:.1f} CPU s) per flash")
+    print(f"  baseline: RMS {b['rms_mean_mm']:.3f} mm (max {b['rms_max_mm']:.3f}), last/first tenth "
+          f"{b['last_over_first']:.2f}, {b['track_seconds_median']:.1f} s per flash")
+    print(f"  reference vs true surface {ref_rms:.3f} mm RMS")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", type=Path, help="the virtual shoot (what `studio synth --out` made)")
@@ -184,6 +260,8 @@ def main() -> None:
     ap.add_argument("--reference-take", default="neutral")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--name", default="perfcap", help="results file name")
+    ap.add_argument("--track-only", action="store_true",
+                    help="the two trackers only (no textures, maps, files): drift and tracking seconds")
     a = ap.parse_args()
     if a.make or a.make_only:
         make(a.folder, a.preset, a.frames, a.take, a.reference_take, a.seed, a.short_calibration)
@@ -198,6 +276,8 @@ def main() -> None:
     session = Session.open(a.folder / "session", check_files=False)
     gt = GroundTruth(a.folder / "truth")
     load = {"before": os.getloadavg()}
+    if a.track_only:
+        return track_only(a, session, gt, load)
     params = PerfcapParams(reference_take=a.reference_take)
     t0, c0 = time.perf_counter(), time.process_time()
     summary = perfcap_session(None, session, a.take, params)

@@ -27,9 +27,12 @@ using anchor frames", SIGGRAPH, §4–5):
    the vertex's depth (so pixel residuals become mm on the surface), ``w_ic`` = cos θ, the second
    term the point-to-plane distance to the flash's merged mesh (nearest vertex ``q_i``, normal
    ``m_i``; gated ``g_i`` within ``surface_gate_mm`` — the per-flash geometry the flow is held to),
-   ``L`` the uniform Laplacian of the reference (Sorkine 2006) on the displacement. Gauss–Newton:
+   ``λ ‖L (X − X_prev)‖²`` written in the membrane form ``λ Σ_edges ‖d_i − d_j‖²`` of the
+   displacement ``d`` (the reference's edges; Sorkine 2006). Gauss–Newton:
    ``P_c`` linearised at the current estimate (Jacobian by central differences, 0.01 mm), the 3N×3N
-   sparse normal equations solved by SuperLU, ``iterations`` times. Two cameras of a pair see every
+   sparse normal equations (symmetric positive definite) solved by conjugate gradients with a
+   block-Jacobi preconditioner (each vertex's 3×3 diagonal block inverted), ``iterations`` times —
+   SuperLU on the bi-Laplacian of a 26 k-vertex reference filled in for minutes. Two cameras of a pair see every
    vertex from 15–30° apart, so flow alone fixes all three coordinates; the surface term tightens
    the depth, the Laplacian fills vertices no camera measured (they follow their neighbours).
 4. **Failure.** A flash where fewer than ``min_tracked`` of the vertices got any measurement (the
@@ -47,7 +50,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
+from scipy.sparse.linalg import cg
 
 from studio.perfcap.texture import TextureParams, _camera_view, bilinear
 from studio.perfcap.track import uniform_laplacian
@@ -134,8 +137,16 @@ class FlowTracker:
         self.cams = [cameras[c] for c in self.ids]
         self.x_ref = np.asarray(reference_vertices, np.float64)
         self.n = len(self.x_ref)
+        # membrane energy of the displacement, Σ_edges ‖d_i − d_j‖² = dᵀ (D − A) d: the graph
+        # Laplacian itself (symmetric, 7 nonzeros a row) rather than LᵀL, whose bi-Laplacian
+        # conditioning kept conjugate gradients from converging on a 26 k-vertex reference
         lap = uniform_laplacian(self.n, self.faces)
-        self._reg = sp.kron((lap.T @ lap).tocsr(), sp.identity(3), format="csr")
+        deg = (lap.diagonal() > 0).astype(float)
+        adj = sp.diags(deg) - lap                              # D⁻¹A (rows of the edges)
+        a = (adj > 0).astype(float)
+        graph = (sp.diags(np.asarray(a.sum(axis=1)).ravel()) - a).tocsr()
+        self._reg = sp.kron(graph, sp.identity(3), format="csr")
+        self._reg_diag = graph.diagonal()
         self._view = TextureParams(min_cos=self.p.min_cos, depth_tolerance_mm=self.p.depth_tolerance_mm)
         self._ref_grey = {c: flow_image(im) for c, im in reference_images.items() if c in cameras}
         self._ref_views = self._views(self.x_ref, self._ref_grey)
@@ -227,19 +238,23 @@ class FlowTracker:
     def _solve(self, x0: np.ndarray, x_prev: np.ndarray, m: _Measurements, surf) -> tuple[np.ndarray, np.ndarray, float]:
         x = x0.copy()
         lam = float(self.p.smoothness)
+        n = self.n
         # block (i, r, c) of the per-vertex 3×3 blocks → entry (3i + r, 3i + c)
-        rows = np.repeat(np.arange(3 * self.n), 3)
-        cols = (3 * np.repeat(np.arange(self.n), 9) + np.tile(np.arange(3), 3 * self.n))
-        res = np.zeros(0)
+        rows = np.repeat(np.arange(3 * n), 3)
+        cols = (3 * np.repeat(np.arange(n), 9) + np.tile(np.arange(3), 3 * n))
+        eye = np.eye(3)[None]
         for _ in range(max(1, self.p.iterations)):
-            af, bf, res = self._flow_terms(x, m)
+            af, bf, _ = self._flow_terms(x, m)
             asf, bsf, _ = self._surface_terms(x, surf) if surf is not None else (0.0, 0.0, None)
             blocks = af + asf
             rhs = (bf + bsf).ravel() - lam * (self._reg @ (x - x_prev).ravel())
-            a = sp.csc_matrix((blocks.ravel(), (rows, cols)), shape=(3 * self.n, 3 * self.n))
             # ε keeps the system definite where a whole component has no measurement (it stays put)
-            a = (a + lam * self._reg + 1e-6 * sp.identity(3 * self.n)).tocsc()
-            x = x + splu(a).solve(rhs).reshape(-1, 3)
+            a = sp.csr_matrix((blocks.ravel(), (rows, cols)), shape=(3 * n, 3 * n)) + lam * self._reg \
+                + 1e-6 * sp.identity(3 * n, format="csr")
+            diag = blocks + (lam * self._reg_diag + 1e-6)[:, None, None] * eye
+            pre = sp.csr_matrix((np.linalg.inv(diag).ravel(), (rows, cols)), shape=(3 * n, 3 * n))
+            step, _ = cg(a, rhs, rtol=1e-7, maxiter=2000, M=pre)
+            x = x + step.reshape(-1, 3)
         _, _, res = self._flow_terms(x, m)
         residual = self._surface_terms(x, surf)[2] if surf is not None else np.full(self.n, np.nan)
         return x, residual, float(np.median(res)) if res.size else float("nan")

@@ -61,8 +61,9 @@ def poisson_blend(samples: np.ndarray, choice: np.ndarray, edges: tuple[np.ndarr
     ca, cb = choice[a], choice[b]
     ga = logs[ca, a] - logs[ca, b]                      # (E, C) the p side's pair's own gradient
     gb = logs[cb, a] - logs[cb, b]                      # the q side's pair's (the same where ca == cb)
-    v = np.nanmean(np.stack([ga, gb]), axis=0)
-    v = np.nan_to_num(v, nan=0.0)
+    both = np.stack([ga, gb])
+    seen = np.isfinite(both)
+    v = np.where(seen, both, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)   # 0 where neither sees both
     kv = int(valid.sum())
     e = len(a)
     g = sp.csr_matrix((np.r_[np.ones(e), -np.ones(e)], (np.r_[np.arange(e), np.arange(e)], np.r_[new[a], new[b]])),

@@ -104,9 +104,9 @@ def baseline_tracking(session, take: str, ref, flashes: list[int]):
     return out, secs
 
 
-def flow_tracking(session, take: str, ref, flashes: list[int]):
+def flow_tracking(session, take: str, ref, flashes: list[int], each=None):
     """The optical-flow tracker alone over the take (as the perfcap step drives it, without textures
-    and maps): (vertices, seconds, CPU seconds, summaries)."""
+    and maps): (vertices, seconds, CPU seconds, summaries); ``each(k, vertices)`` after every flash."""
     from studio.perfcap.flow import FlowTracker
     from studio.perfcap.steps import PerfcapParams, _meshes
     from studio.reconstruct.ply import read_flash_ply
@@ -131,6 +131,8 @@ def flow_tracking(session, take: str, ref, flashes: list[int]):
             prev, prev_images = (res.vertices, im) if ok else (None, None)
             out.append(res.vertices)
             sums.append(res.summary() | {"flash": f, "flagged": not ok})
+            if each is not None:
+                each(len(out) - 1, res.vertices)
     finally:
         src.close()
     return out, secs, cpu, sums
@@ -217,14 +219,21 @@ def track_only(a, session, gt, load) -> None:
         _Context(as_progress(None), session, PerfcapParams(reference_take=a.reference_take)).source.close()
     ref = load_reference(ref_path)
     flashes = sorted(_meshes(session.manifest, a.take))
-    flow, secs, cpu, sums = flow_tracking(session, a.take, ref, flashes)
-    load["after flow"] = os.getloadavg()
-    base, base_secs = baseline_tracking(session, a.take, ref, flashes)
-    load["after baseline"] = os.getloadavg()
     sim = rig_to_world(session, gt)
     cell, bary, keep, ref_rms = _face_vertices(gt, ref, sim)
-    flow_rms = material_rms(gt, a.take, flashes, flow, sim, cell, bary, keep)
+    base, base_secs = baseline_tracking(session, a.take, ref, flashes)
+    load["after baseline"] = os.getloadavg()
     base_rms = material_rms(gt, a.take, flashes, base, sim, cell, bary, keep)
+    print(f"baseline per flash RMS mm: {np.round(base_rms, 3).tolist()}", flush=True)
+
+    def each(k, v):   # progress while it runs: the flow tracker's error flash by flash
+        e = material_rms(gt, a.take, [flashes[k]], [v], sim, cell, bary, keep)[0]
+        print(f"flow flash {flashes[k]}: {e:.3f} mm (baseline {base_rms[k]:.3f}), load {os.getloadavg()[0]:.1f}",
+              flush=True)
+
+    flow, secs, cpu, sums = flow_tracking(session, a.take, ref, flashes, each)
+    load["after flow"] = os.getloadavg()
+    flow_rms = material_rms(gt, a.take, flashes, flow, sim, cell, bary, keep)
     result = {"session": str(a.folder), "preset": a.preset, "take": a.take, "flashes": len(flashes), "mode": "track-only",
               "reference": {"take": ref.take, "flash": ref.flash, "vertices": ref.n_vertices, "charts": ref.meta.get("charts"),
                             "vs_true_surface_rms_mm": ref_rms, "vertices_measured": int(keep.sum())},

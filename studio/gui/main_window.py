@@ -13,7 +13,7 @@ minimum size; View → a panel (Ctrl+1…) shows it and brings it to the front.
 
 from __future__ import annotations
 
-from PySide6.QtCore import QByteArray, QSettings, Qt, Signal
+from PySide6.QtCore import QByteArray, QSettings, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QGuiApplication, QKeySequence
 from PySide6.QtWidgets import (QDockWidget, QFileDialog, QFrame, QInputDialog, QLabel, QMainWindow, QMessageBox,
                                QScrollArea, QWidget)
@@ -183,14 +183,23 @@ class MainWindow(QMainWindow):
         from pathlib import Path
 
         self.studio.set_session(session)
-        self.session_path = Path(session.root)
-        for widget in self.panels.values():
-            opener = getattr(widget, "open_session", None)
-            if callable(opener):
-                opener(self.session_path)
+        path = self.session_path = Path(session.root)
         self.setWindowTitle(f"Six-primary studio {__version__} — {session.manifest.name}")
         self.statusBar().showMessage(f"Session {session.manifest.name}: {self.session_path}")
-        self.session_ready.emit(str(self.session_path))
+        openers = [op for w in self.panels.values() if callable(op := getattr(w, "open_session", None))]
+
+        # one panel per turn of the event loop: each opener starts its reads (a job, a few
+        # widgets), and seven of them in one turn held the GUI thread > 50 ms (the heartbeat)
+        def next_panel() -> None:
+            if self.session_path != path:
+                return                          # another session was opened meanwhile
+            if openers:
+                openers.pop(0)(path)
+                QTimer.singleShot(0, self, next_panel)
+            else:
+                self.session_ready.emit(str(path))
+
+        next_panel()
 
     def _choose_session(self) -> None:
         folder = QFileDialog.getExistingDirectory(self, "Open session folder")
@@ -321,6 +330,7 @@ class MainWindow(QMainWindow):
             self.close_confirmation = box
             return
         self.save_layout()
+        self.session_path = None                # panels still waiting to open the session do not
         for widget in self.panels.values():
             close = getattr(widget, "shutdown", None)
             if callable(close):

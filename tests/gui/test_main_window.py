@@ -103,6 +103,7 @@ def test_the_window_fits_a_1366x768_screen(main_window, qtbot):
     assert hint.width() <= 1366 and hint.height() <= 768, hint
     main_window.resize(1366, 768)
     qtbot.waitUntil(lambda: main_window.width() <= 1366 and main_window.height() <= 768, timeout=2000)
+    qtbot.wait(20)   # the resize's layout and paint, then a tab raised: two user events, not one turn
     for key in main_window.panels:
         main_window.show_panel(key)
         qtbot.wait(20)

@@ -17,6 +17,7 @@ from PySide6.QtGui import QBrush, QColor, QKeySequence, QShortcut
 from PySide6.QtWidgets import (QHBoxLayout, QLabel, QProgressBar, QPushButton, QSplitter, QTabWidget, QTreeWidget,
                                QTreeWidgetItem, QVBoxLayout, QWidget)
 
+from studio.app import geo_review_steps   # imported with the panel, not on a session's first open
 from studio.app.geo_review import SYNC_SUBJECT, GeoReviewModel
 from studio.calibration.geometric.review import GEO_CHECKS
 from studio.gui.calibration.camera_list import REVIEW_COLOURS
@@ -176,10 +177,10 @@ class GeoReviewPanel(QWidget):
         it was behind is read only now (its corner detection is seconds of an engine worker that
         the other panels' jobs would otherwise wait for)."""
         self._front = on
-        if on:
-            self._ensure_built()
-            if self._unread is not None:
-                self.open_session(self._unread)
+        # built with the first session: without one there is nothing to review, and its plots
+        # (≈ 20 ms of pyqtgraph set-up each) need not cost a window that is only being arranged
+        if on and self._unread is not None:
+            self.open_session(self._unread)
 
     # -- engine jobs ---------------------------------------------------------------------------------
     def _job(self, fn, *args, name: str, on_done, on_fail=None):
@@ -216,8 +217,6 @@ class GeoReviewPanel(QWidget):
 
     # -- a session -----------------------------------------------------------------------------------
     def open_session(self, path) -> None:
-        from studio.app.geo_review_steps import load_geometry_review
-
         self.root = Path(path)
         if not self._front:
             self._unread = self.root
@@ -226,7 +225,7 @@ class GeoReviewPanel(QWidget):
         self._unread = None
         self._ensure_built()
         self.title.setText(f"Geometry & sync review — reading {self.root.name}…")
-        self._job(load_geometry_review, self.root, name=f"review geometry of {self.root.name}",
+        self._job(geo_review_steps.load_geometry_review, self.root, name=f"review geometry of {self.root.name}",
                   on_done=self._loaded)
 
     def _loaded(self, review) -> None:

@@ -1,4 +1,6 @@
-"""Activity panel: every engine job with its state, progress, message, elapsed time and a cancel.
+"""Activity panel: every engine job with its state, progress, message, elapsed time and a cancel
+(*Jobs*), and the open session's processing graph with run / re-run (*Pipeline*,
+:mod:`studio.gui.pipeline_view`).
 
 Slots run on the GUI thread (signals arrive through :mod:`studio.gui.bridge`).
 """
@@ -6,7 +8,7 @@ Slots run on the GUI thread (signals arrive through :mod:`studio.gui.bridge`).
 from __future__ import annotations
 
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QHBoxLayout, QLabel, QProgressBar, QPushButton, QScrollArea,
+from PySide6.QtWidgets import (QHBoxLayout, QLabel, QProgressBar, QPushButton, QScrollArea, QTabWidget,
                                QVBoxLayout, QWidget)
 
 from studio.gui.bridge import JobBridge, show_progress
@@ -78,10 +80,23 @@ class ActivityPanel(QWidget):
         scroll = QScrollArea()
         scroll.setWidgetResizable(True)
         scroll.setWidget(inner)
+        from studio.gui.pipeline_view import PipelineView
+
+        self.pipeline = PipelineView(window)
+        self.tabs = QTabWidget()
+        self.tabs.addTab(scroll, "Jobs")
+        self.tabs.addTab(self.pipeline, "Pipeline")
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
-        lay.addWidget(scroll)
+        lay.addWidget(self.tabs)
         window.engine_bridge.job_added.connect(self.add_job)
+
+    def open_session(self, path) -> None:
+        """The session's processing graph in the *Pipeline* tab."""
+        self.pipeline.open_session(path)
+
+    def busy_reason(self) -> str:
+        return self.pipeline.busy_reason()
 
     def sizeHint(self):  # noqa: N802 (Qt API): a strip under the work area, a few rows high
         from PySide6.QtCore import QSize

@@ -49,7 +49,7 @@ PANELS: list[PanelSpec] = [
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+5", tab_with="inspector"),
     PanelSpec("takes", "Take inspector", "studio.gui.inspector.take_panel:TakeInspectorPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+6", tab_with="inspector"),
-    PanelSpec("georeview", "Geometry & sync review", "studio.gui.georeview.panel:GeoReviewPanel",
+    PanelSpec("georeview", "Geometry and sync review", "studio.gui.georeview.panel:GeoReviewPanel",
               Qt.DockWidgetArea.LeftDockWidgetArea, "Ctrl+7", tab_with="inspector"),
 ]
 

@@ -196,7 +196,7 @@ def test_sync_timeline_an_assembled_frame_and_the_report(qtbot, window, session,
     with qtbot.waitSignal(panel.report_written, timeout=180_000):
         panel.export_report(out)
     text = out.read_text(encoding="utf-8")
-    for s in ["Geometry & sync review — ", "Strobe sync", "Thresholds used", "id='cam8'", "id='cam7-cam8'",
+    for s in ["Geometry and sync review — ", "Strobe sync", "Thresholds used", "id='cam8'", "id='cam7-cam8'",
               f"{panel.model.review.diagnostics['cam4'].rms:.3f} px"]:
         assert s in text, s
     # every camera's six plots, every pair's two, every recording's timeline

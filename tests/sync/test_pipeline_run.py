@@ -84,47 +84,10 @@ def test_killed_mid_run_it_resumes_without_redoing_finished_steps(shoot, tmp_pat
 # -- the graph's rules, on steps of the test's own --------------------------------------------------------
 @pytest.fixture
 def graph(tmp_path, monkeypatch):
-    """Two steps over a session's ``in/<x>.txt`` files: ``upper`` (per file) → ``join`` (one
-    output of all); each appends to ``calls`` what it ran for."""
-    from studio.session import Calibration, Camera, Manifest, Rig, Session
+    """Two steps of the test's own (tests/pipeline_graph.py): ``upper`` (per file) → ``join``."""
+    from pipeline_graph import make_graph
 
-    root = tmp_path / "s"
-    rig = Rig("r", 29.97, [Camera("cam1", 1, 1, "left", None, "test", (64, 48), 29.97),
-                           Camera("cam2", 2, 1, "right", "bandpass-500-600", "test", (64, 48), 29.97)], [], {})
-    Session.create(root, Manifest("t", rig, [], Calibration(), [], None, {"kind": "synthetic"}))
-    (root / "in").mkdir()
-    for x in ("a", "b"):
-        (root / "in" / f"{x}.txt").write_text(x)
-    calls: list = []
-    params = {"suffix": "!"}
-
-    def upper_run(ctx, session, subjects):
-        calls.append(("upper", sorted(subjects)))
-        failures = {}
-        for x in subjects:
-            text = session.path(f"in/{x}.txt").read_text()
-            if text == "fail":
-                failures[x] = "cannot upper 'fail'"
-                continue
-            session.path("up").mkdir(exist_ok=True)
-            session.path(f"up/{x}.txt").write_text(text.upper() + params["suffix"])
-        return failures
-
-    def join_run(ctx, session, subjects):
-        calls.append(("join", subjects))
-        parts = sorted(p.read_text() for p in session.path("up").glob("*.txt"))
-        session.path("joined.txt").write_text("".join(parts))
-        return {}
-
-    monkeypatch.setattr(pipeline, "NODES", {})
-    pipeline.register_node(pipeline.Node(
-        "upper", "Upper", "file", "1", lambda s: sorted(p.stem for p in s.path("in").glob("*.txt")),
-        lambda s, x: [f"in/{x}.txt"], lambda s, x: [f"up/{x}.txt"], upper_run, lambda s: dict(params)))
-    pipeline.register_node(pipeline.Node(
-        "join", "Join", "session", "1", lambda s: ["session"],
-        lambda s, _x: sorted(f"up/{p.name}" for p in s.path("up").glob("*.txt")),
-        lambda s, _x: ["joined.txt"], join_run, after=("upper",)))
-    return root, calls, params
+    return make_graph(tmp_path, monkeypatch)
 
 
 def test_a_changed_input_parameter_or_version_reruns_only_what_depends_on_it(graph, monkeypatch):

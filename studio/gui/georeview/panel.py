@@ -55,9 +55,10 @@ class GeoReviewPanel(QWidget):
         self._refresh_pending = False
         layout = QVBoxLayout(self)
         top = QHBoxLayout()
-        self.title = QLabel("Geometry & sync review — open a calibrated session (File → Open session)")
+        self.title = QLabel("Geometry and sync review — open a calibrated session (File → Open session)")
         top.addWidget(self.title, 1)
         self.progress = QProgressBar()
+        self.progress.setMinimumWidth(160)   # the title beside it is long: never squeezed to nothing
         self.progress.setMaximumWidth(260)
         self.progress.setRange(0, 1000)
         self.progress.hide()
@@ -220,11 +221,11 @@ class GeoReviewPanel(QWidget):
         self.root = Path(path)
         if not self._front:
             self._unread = self.root
-            self.title.setText(f"Geometry & sync review — {self.root.name} (read when this panel is shown)")
+            self.title.setText(f"Geometry and sync review — {self.root.name} (read when this panel is shown)")
             return
         self._unread = None
         self._ensure_built()
-        self.title.setText(f"Geometry & sync review — reading {self.root.name}…")
+        self.title.setText(f"Geometry and sync review — reading {self.root.name}…")
         self._job(geo_review_steps.load_geometry_review, self.root, name=f"review geometry of {self.root.name}",
                   on_done=self._loaded)
 
@@ -239,7 +240,7 @@ class GeoReviewPanel(QWidget):
         parts = [f"{c}: {e}" for c, e in r.errors.items()] + r.notes
         self.notes.setText("<i>" + "<br>".join(parts) + "</i>" if parts else "")
         n = len(r.geometries)
-        self.title.setText(f"Geometry & sync review — <b>{r.session.manifest.name}</b>: {n} camera(s) calibrated, "
+        self.title.setText(f"Geometry and sync review — <b>{r.session.manifest.name}</b>: {n} camera(s) calibrated, "
                            f"{len(r.pairs)} pair(s), {len(r.sync)} synchronised recording(s)")
         self.report_button.setEnabled(True)
 

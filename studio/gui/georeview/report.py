@@ -57,8 +57,8 @@ def build_html(model, images: dict[str, dict[str, bytes]], saved: bool) -> str:
     sync_keys = [k for k, v in GEO_CHECKS.items() if v[3] == "sync"]
     head = lambda keys: "".join(f"<th>{html.escape(GEO_CHECKS[k][0])}</th>" for k in keys)  # noqa: E731
     name = r.session.manifest.name
-    out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Geometry & sync review — {html.escape(name)}"
-           f"</title><style>{CSS}</style></head><body><h1>Geometry & sync review — {html.escape(name)}</h1>",
+    out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Geometry and sync review — {html.escape(name)}"
+           f"</title><style>{CSS}</style></head><body><h1>Geometry and sync review — {html.escape(name)}</h1>",
            f"<p>Session <code>{html.escape(str(r.root))}</code>; {len(r.geometries)} of "
            f"{len(r.session.manifest.rig.cameras)} cameras calibrated. Report generated {now} by six-primary studio "
            f"{html.escape(__version__)}.</p>"]

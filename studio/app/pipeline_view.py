@@ -92,11 +92,22 @@ def report_lines(report: RunReport) -> list[str]:
     return lines or ["nothing to do: every subject of the step is done"]
 
 
-def run_step(ctx, session_root: str | Path, step: str, force: bool = False) -> RunOutcome:
+def run_step(ctx, session_root: str | Path, step: str, force: bool = False, *, workers: int | None = None,
+             scheduler: str | None = None) -> RunOutcome:
     """Engine step: run one step (its missing, stale and failed subjects; every subject with
-    ``force``) — ``studio run --only STEP [--force]`` — and return its log and the graph after it.
-    Progress and cancel are the pipeline's own."""
+    ``force``) — ``studio run --only STEP [--force] [--workers N | --scheduler tls://…]`` — and
+    return its log and the graph after it. With ``workers`` the tasks go to a Dask LocalCluster,
+    with ``scheduler`` to a farm (TLS settings from the Dask config): the Dask client lives on
+    this engine worker, so the GUI only sees the job's progress (queued to its thread by the
+    bridge) and never waits. Progress and cancel are the pipeline's own; a farm that cannot be
+    reached raises :class:`~studio.app.dask_executor.FarmError` naming it."""
     from studio.app import pipeline_steps  # noqa: F401
+    from studio.app.dask_executor import make_executor
 
-    report = pipeline.run(ctx, session_root, only=step, force=force)
-    return RunOutcome(report_lines(report), overview(None, session_root), len(report.failed))
+    executor = make_executor(workers, scheduler)
+    try:
+        where = [] if executor.name == "local" else [f"tasks on {executor.describe()}"]
+        report = pipeline.run(ctx, session_root, only=step, force=force, executor=executor)
+    finally:
+        executor.close()
+    return RunOutcome(where + report_lines(report), overview(None, session_root), len(report.failed))

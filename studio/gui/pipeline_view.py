@@ -3,8 +3,8 @@
 One row per step in run order — its subjects' states counted, the steps it needs — and under it
 one row per subject (camera, recording, take) with its state and why (the error of a failed one,
 what changed for a stale one). *Run step* runs what is missing, stale or failed of the selected
-step, *Re-run step* every subject of it (``studio run --only STEP [--force]``); the log shows what
-the run did. Binds :mod:`studio.app.pipeline_view`; reading the states and running are engine jobs
+step, *Re-run step* every subject of it (``studio run --only STEP [--force]``), here or on Dask
+(*run on*: a LocalCluster or a farm's TLS scheduler); the log shows what the run did. Binds :mod:`studio.app.pipeline_view`; reading the states and running are engine jobs
 (with progress and cancel in the *Jobs* tab).
 """
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtGui import QBrush, QColor
-from PySide6.QtWidgets import (QHBoxLayout, QLabel, QPlainTextEdit, QPushButton, QSplitter, QTreeWidget,
-                               QTreeWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QLineEdit, QPlainTextEdit, QPushButton, QSplitter,
+                               QTreeWidget, QTreeWidgetItem, QVBoxLayout, QWidget)
 
 from studio.app import pipeline_view
 from studio.gui.calibration.style import BADGE_COLOURS
@@ -47,8 +47,21 @@ class PipelineView(QWidget):
         self.rerun_button = QPushButton("Re-run step")
         self.rerun_button.setToolTip("Run every subject of the selected step again (studio run --only STEP --force)")
         self.rerun_button.clicked.connect(lambda: self.run_selected(force=True))
+        self.where = QComboBox()
+        self.where.addItems(["here", "Dask: 2 local workers", "Dask farm…"])
+        self.where.setToolTip("Where the step's tasks run: in this process, on a Dask LocalCluster on "
+                              "127.0.0.1, or on a farm's TLS scheduler (studio run --workers / --scheduler)")
+        self.scheduler = QLineEdit()
+        self.scheduler.setPlaceholderText("tls://HOST:8786")
+        self.scheduler.setToolTip("The farm's scheduler; certificates from the Dask config "
+                                  "(distributed.comm.tls); the session on storage the workers share")
+        self.scheduler.setVisible(False)
+        self.where.currentIndexChanged.connect(lambda i: self.scheduler.setVisible(i == 2))
         top = QHBoxLayout()
         top.addWidget(self.title, 1)
+        top.addWidget(QLabel("run on"))
+        top.addWidget(self.where)
+        top.addWidget(self.scheduler)
         for b in (self.refresh_button, self.run_button, self.rerun_button):
             b.setEnabled(False)
             top.addWidget(b)
@@ -110,7 +123,11 @@ class PipelineView(QWidget):
             return
         root = self.root
         what = "re-run" if force else "run"
+        where = self.where.currentIndex()
+        workers = 2 if where == 1 else None
+        scheduler = (self.scheduler.text().strip() or "tls://(none given)") if where == 2 else None
         bridge = self.window.engine_bridge.create(pipeline_view.run_step, str(root), step, force,
+                                                  workers=workers, scheduler=scheduler,
                                                   name=f"{what} {step} on {root.name}")
         self.running = bridge
         self._enable()

@@ -73,3 +73,21 @@ def test_a_failed_subject_shows_its_error_and_a_changed_input_shows_stale(main_w
     assert "cannot upper 'fail'" in failed.text(3)
     assert "b FAILED — cannot upper 'fail'" in view.log.toPlainText()
     assert view.steps[0].summary() == "1 failed · 1 done"
+
+
+def test_a_farm_without_tls_is_refused_by_name_and_nothing_runs(main_window, qtbot, graph):
+    """Issue 14 §2: plain tcp:// is unauthenticated (the scheduler unpickles what it is sent), so a
+    run the GUI sends to such a farm is refused — in the log, the step left as it was."""
+    root, calls, _params = graph
+    view = main_window.panels["activity"].pipeline
+    with qtbot.waitSignal(view.updated, timeout=20000):
+        assert open_session(main_window, qtbot, root)
+    view.select_step("upper")
+    view.where.setCurrentIndex(2)
+    assert view.scheduler.isVisibleTo(view)
+    view.scheduler.setText("tcp://127.0.0.1:8786")
+    view.run_button.click()
+    qtbot.waitUntil(lambda: view.running is None, timeout=20000)
+    log = view.log.toPlainText()
+    assert "failed" in log and "tcp://" in log and "tls://" in log, log
+    assert calls == [] and _states(view)["upper"] == {"a": "missing", "b": "missing"}

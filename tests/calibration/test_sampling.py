@@ -131,5 +131,5 @@ def test_measure_camera_stops_when_cancelled(session):
         def subrange(self, start, stop):
             return self
 
-    with pytest.raises(Cancelled):
-        measure_camera(session, "cam1", "sg140", ctx=CancelAfterFirstFrame())
+    with pytest.raises(Cancelled):   # a measurement that decodes (an earlier test's is cached)
+        measure_camera(session, "cam1", "sg140", ctx=CancelAfterFirstFrame(), cache=False)

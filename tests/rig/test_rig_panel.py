@@ -124,6 +124,7 @@ def test_take_on_the_real_firmware(qtbot, panel, run_firmware):
     assert [e.level for e in log if e.pin == "D2"][-1] == 0  # disconnect → safe: panel 1 off
 
 
+@pytest.mark.heartbeat_report_only   # 51-85 ms: a new session's panels and a connect at once (README, GUI heartbeat)
 def test_takes_go_into_the_open_session_with_counting_names(qtbot, main_window, panel, sim_name, tmp_path):
     from PySide6.QtWidgets import QMessageBox
 

@@ -98,6 +98,7 @@ def test_view_shortcuts_show_and_raise_never_hide(main_window, qtbot):
     assert owners == ["Open session…"], owners
 
 
+@pytest.mark.heartbeat_report_only   # 27-57 ms over runs: one panel's first paint at 1366×768 (README, GUI heartbeat)
 def test_the_window_fits_a_1366x768_screen(main_window, qtbot):
     hint = main_window.minimumSizeHint()
     assert hint.width() <= 1366 and hint.height() <= 768, hint

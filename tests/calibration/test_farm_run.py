@@ -16,7 +16,6 @@ import io
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 
@@ -24,6 +23,8 @@ import pytest
 
 from studio.app import pipeline, pipeline_steps
 from studio.cli import main
+
+from faults_support import kill_when_recorded
 
 VOLATILE = {"seconds", "session", "path", "cloud", "created", "at"}
 
@@ -111,22 +112,14 @@ def test_a_client_killed_mid_farm_run_resumes_without_redoing_the_recorded_parts
     ledger = root / pipeline.LEDGER
     proc = subprocess.Popen([sys.executable, str(script), str(root)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ours: list = []
-    try:   # kill -9 the client once a first part is recorded (others are running on the workers)
-        while proc.poll() is None:
-            try:
-                ours = psutil.Process(proc.pid).children(recursive=True) or ours
-                if json.loads(ledger.read_text()).get("reconstruct", {}).get("neutral", {}).get("parts"):
-                    break
-            except (OSError, ValueError, psutil.Error):
-                pass
-            try:
-                proc.wait(0.05)
-            except subprocess.TimeoutExpired:
-                pass
-        if proc.poll() is None:
+    def note_children() -> None:
+        nonlocal ours
+        with contextlib.suppress(psutil.Error):
             ours = psutil.Process(proc.pid).children(recursive=True) or ours
-            os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
+
+    try:   # kill -9 the client once a first part is recorded (others are running on the workers)
+        kill_when_recorded(proc, ledger, lambda done: done.get("reconstruct", {}).get("neutral", {}).get("parts"),
+                           on_poll=note_children)
     finally:
         if proc.poll() is None:
             proc.kill()

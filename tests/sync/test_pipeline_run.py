@@ -6,9 +6,7 @@ rules on small steps of the test's own that read and write real files."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +15,8 @@ import pytest
 
 from studio.app import pipeline, pipeline_steps  # noqa: F401 (registers the real steps)
 from studio.cli import main
+
+from faults_support import kill_when_recorded
 
 
 def _cli_json(*argv) -> tuple[int, dict]:
@@ -57,19 +57,7 @@ def test_killed_mid_run_it_resumes_without_redoing_finished_steps(shoot, tmp_pat
     proc = subprocess.Popen([sys.executable, "-m", "studio", "run", str(root), "--quiet", "--until", "sync"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:   # kill -9 once the first step is recorded (the sync is then running, or about to)
-        while proc.poll() is None:
-            try:
-                if "calibrate radiometric" in json.loads(ledger.read_text()):
-                    break
-            except (OSError, ValueError):
-                pass
-            try:
-                proc.wait(0.05)
-            except subprocess.TimeoutExpired:
-                pass
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
+        kill_when_recorded(proc, ledger, lambda done: "calibrate radiometric" in done)
     finally:
         if proc.poll() is None:
             proc.kill()
